@@ -1,0 +1,24 @@
+# The two commands of the README. Each sets up .venv on first use (runtime + test dependencies only; training
+# has its own extra, see tls_assist/training/README.md).
+PYTHON ?= python3.11
+VENV ?= .venv
+BIN = $(VENV)/bin
+
+.PHONY: demo test clean
+
+$(BIN)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $@
+
+# The main job: the shipped model on the shipped CARLA frames, one JSON line per frame, annotated frames saved.
+demo: $(BIN)/.installed
+	$(BIN)/tls-assist run examples/carla --save-vis runs/demo
+	@echo "annotated frames: runs/demo/" >&2
+
+test: $(BIN)/.installed
+	$(BIN)/python -m pytest -q
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

@@ -1,0 +1,82 @@
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tls_assist.config import DEFAULT_CONFIG_FILE, PipelineConfig, default_yaml, load_config, parameter_table
+from tls_assist.errors import ConfigError
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_defaults_are_the_papers():
+    config = load_config()
+    assert config.lights.buffer_size == 3
+    assert config.lights.state_weights == {"red": 3.0, "green": 2.0, "yellow": 1.0, "off": 0.0, "none": 0.0}
+    assert config.lights.priority == ["red", "yellow", "green", "off"]
+    assert config.signs.priority == ["stop", "yield", "speed_30", "speed_60", "speed_90"]
+    assert (config.preprocessing.output_height, config.preprocessing.output_width) == (720, 1280)
+    assert config.lights.relevance and config.lights.validation and config.lights.enabled and config.signs.enabled
+
+
+def test_shipped_default_yaml_is_generated_from_the_declarations():
+    assert DEFAULT_CONFIG_FILE.read_text() == default_yaml(), "run: tls-assist config --yaml > tls_assist/default.yaml"
+
+
+def test_default_yaml_loads_back_to_the_defaults():
+    assert load_config(DEFAULT_CONFIG_FILE) == PipelineConfig()
+
+
+def test_readme_parameter_table_is_current():
+    assert parameter_table() in README.read_text(), "run: tls-assist config --markdown and paste it into README.md"
+
+
+@pytest.mark.parametrize(
+    "overrides, check",
+    [
+        ({"lights.relevance": False}, lambda c: c.lights.relevance is False),
+        ({"signs.min_height_px": 12}, lambda c: c.signs.min_height_px == 12.0),
+        ({"messages.phrases": "lmdrive"}, lambda c: c.messages.phrases == "lmdrive"),
+        ({"lights.buffer_size": 5}, lambda c: c.lights.buffer_size == 5),
+        ({"detection.light_conf": {"red": 0.5, "yellow": 0.4, "green": 0.3, "off": 0.9}},
+         lambda c: c.detection.light_conf["off"] == 0.9),
+        ({"preprocessing.rig.front.fov_deg": 90}, lambda c: c.preprocessing.rig.front.fov_deg == 90.0),
+    ],
+)
+def test_overrides(overrides, check):
+    assert check(load_config(overrides=overrides))
+
+
+@pytest.mark.parametrize(
+    "text, message_part",
+    [
+        ("lights: {relevanse: false}", "unknown config key 'lights.relevanse'"),
+        ("lights: {buffer_size: two}", "'lights.buffer_size' must be of type int"),
+        ("lights: {buffer_size: 0}", "buffer_size must be >= 1"),
+        ("messages: {phrases: klingon}", "must be one of paper, lmdrive"),
+        ("lights: {enabled: false}\nsigns: {enabled: false}", "nothing would be detected"),
+        ("lights: [1, 2]", "lights must be a mapping"),
+        ("lights: {relevance: 'no'}", "must be of type bool"),
+        ("lights: {priority: [red, green]}", "must list each of"),
+        ("detection: {light_conf: {red: 2, yellow: 0.2, green: 0.2, 'off': 0.2}}", "must lie in [0, 1]"),
+        ("detection: {imgsz: 1000}", "multiple of 32"),
+        ("lights: {relevance: [", "not valid YAML"),
+    ],
+)
+def test_bad_config_files_say_what_is_wrong(tmp_path, text, message_part):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=None) as info:
+        load_config(path)
+    assert message_part in str(info.value)
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read config file"):
+        load_config(tmp_path / "nope.yaml")
+
+
+def test_off_is_a_state_not_a_boolean():
+    # YAML 1.1 reads an unquoted off as false; the generated file must quote it
+    data = yaml.safe_load(default_yaml())
+    assert "off" in data["lights"]["priority"]

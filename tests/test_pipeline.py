@@ -1,0 +1,152 @@
+"""The stages wired together, with a scripted detector standing in for the model (the real model is exercised
+end to end in tests/cli and tests/detection)."""
+
+import numpy as np
+import pytest
+from factories import at
+
+from tls_assist.config import load_config
+from tls_assist.pipeline import Pipeline, parse_replay_record
+from tls_assist.errors import InputError
+
+
+class ScriptedDetector:
+    """Returns the next list of a script on each call and counts the calls."""
+
+    class_names = ("red", "yellow", "green", "off", "stop", "yield", "speed_30", "speed_60", "speed_90")
+
+    def __init__(self, script):
+        self.script = list(script)
+        self.calls = 0
+
+    def detect(self, image):
+        assert image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8
+        self.calls += 1
+        return self.script.pop(0) if self.script else []
+
+
+FRAME = np.random.default_rng(0).integers(0, 255, (380, 640, 3), dtype=np.uint8)
+
+
+def make(script, **overrides):
+    detector = ScriptedDetector(script)
+    return Pipeline(load_config(overrides=overrides), detectors={"lights": detector, "signs": detector}), detector
+
+
+def test_one_frame_through_all_stages():
+    pipeline, detector = make([[at("red", 10), at("red", 40), at("green", 80), at("stop", 200, size=30)]])
+    result = pipeline.step(FRAME)
+    assert (result.light, result.light_raw, result.sign) == ("red", "red", "stop")
+    assert result.message == "Red light ahead, stop the vehicle! Stop sign ahead, come to a complete stop."
+    assert result.view == "single" and result.image_size == (380, 640)
+    assert detector.calls == 1  # one fused model serves lights and signs
+    assert {"preprocess", "detection", "relevance", "validation", "signs", "message", "total"} <= set(result.timings_ms)
+    assert [d.cls for d in result.counted] == ["red", "red", "stop"]
+    assert any(r.startswith("relevance: majority") for r in result.reasons)
+    record = result.to_record()
+    assert set(record) >= {"frame", "source", "light", "light_raw", "sign", "message", "detections", "view",
+                           "timings_ms"}
+    assert record["detections"][0] == {"cls": "red", "conf": 0.9, "box": [10.0, 100.0, 20.0, 120.0]}
+
+
+@pytest.mark.parametrize(
+    "overrides, expected",
+    [
+        # frames: [green green red] then [green] then [] ; columns: (light_raw, light) per frame, sign of frame 0
+        ({}, [("green", "green"), ("green", "green"), ("none", "green")]),
+        ({"lights.validation": False}, [("green", "green"), ("green", "green"), ("none", "none")]),
+        # buffer [green, red]: W = 6 and 6, the tie goes to red; then [none, green, red]: green 4 > red 3
+        ({"lights.relevance": False}, [("red", "red"), ("green", "red"), ("none", "green")]),
+        ({"lights.relevance": False, "lights.validation": False}, [("red", "red"), ("green", "green"),
+                                                                   ("none", "none")]),
+        ({"lights.enabled": False}, [("none", "none")] * 3),
+    ],
+)
+def test_light_ablations(overrides, expected):
+    script = [[at("green", 0, 0.6), at("green", 40, 0.6), at("red", 80, 0.95)], [at("green", 0)], []]
+    pipeline, _ = make(script, **overrides)
+    got = [(r.light_raw, r.light) for r in (pipeline.step(FRAME) for _ in range(3))]
+    assert got == expected
+
+
+@pytest.mark.parametrize(
+    "overrides, light, sign",
+    [
+        ({}, "red", "speed_30"),
+        ({"signs.enabled": False}, "red", "none"),  # TLR-only
+        ({"lights.enabled": False}, "none", "speed_30"),  # TSR-only
+        ({"signs.min_height_px": 50}, "red", "none"),  # all signs too small
+    ],
+)
+def test_module_ablations(overrides, light, sign):
+    pipeline, _ = make([[at("red", 0), at("speed_30", 100, size=30), at("speed_90", 200, size=40)]], **overrides)
+    result = pipeline.step(FRAME)
+    assert (result.light, result.sign) == (light, sign)
+    if sign == "none" and "signs.enabled" in overrides:
+        assert not any(r.startswith("signs:") for r in result.reasons)
+
+
+def test_per_class_thresholds_filter_detections():
+    pipeline, _ = make([[at("red", 0, conf=0.3), at("green", 40, conf=0.9)]],
+                       **{"detection.light_conf": {"red": 0.5, "yellow": 0.25, "green": 0.25, "off": 0.25}})
+    result = pipeline.step(FRAME)
+    assert result.light == "green" and [d.cls for d in result.detections] == ["green"]
+
+
+def test_bad_frame_gives_an_error_and_keeps_the_history():
+    pipeline, _ = make([[at("red", 0)], [], []])
+    assert pipeline.step(FRAME).light == "red"
+    bad = pipeline.step(np.zeros((10, 10), np.uint8))
+    assert bad.error and "H x W x 3" in bad.error and bad.frame == 1
+    # the validator still remembers the red of frame 0 (buffer: red, none)
+    assert pipeline.step(FRAME).light == "red"
+
+
+def test_reset_starts_a_new_route():
+    pipeline, _ = make([[at("red", 0)], []])
+    pipeline.step(FRAME)
+    pipeline.reset()
+    result = pipeline.step(FRAME)
+    assert result.light == "none" and result.frame == 0
+
+
+def test_decide_matches_step():
+    detections = [at("yellow", 0), at("speed_60", 100, size=30)]
+    stepped = make([list(detections)])[0].step(FRAME)
+    decided = Pipeline(load_config(), load_detectors=False).decide(detections, (380, 640))
+    assert (decided.light, decided.light_raw, decided.sign, decided.message) == (
+        stepped.light, stepped.light_raw, stepped.sign, stepped.message)
+
+
+def test_separate_light_and_sign_detectors_are_timed_apart():
+    lights, signs = ScriptedDetector([[at("red", 0)]]), ScriptedDetector([[at("stop", 50, size=30)]])
+    pipeline = Pipeline(load_config(), detectors={"lights": lights, "signs": signs})
+    result = pipeline.step(FRAME)
+    assert (result.light, result.sign) == ("red", "stop")
+    assert {"lights_detection", "signs_detection"} <= set(result.timings_ms)
+
+
+@pytest.mark.parametrize(
+    "record, message_part",
+    [
+        ([], "must be a JSON object"),
+        ({"detections": []}, "lacks 'image_size'"),
+        ({"image_size": [10, 10]}, "lacks 'detections'"),
+        ({"detections": [], "image_size": [10]}, "image_size must be [height, width]"),
+        ({"detections": [], "image_size": [-1, 10]}, "image_size must be [height, width]"),
+        ({"detections": {}, "image_size": [10, 10]}, "detections must be a list"),
+        ({"detections": [{"cls": "blue", "conf": 0.5, "box": [0, 0, 1, 1]}], "image_size": [10, 10]},
+         "unknown detection class 'blue'"),
+        ({"detections": [{"cls": "red", "conf": 1.5, "box": [0, 0, 1, 1]}], "image_size": [10, 10]},
+         "confidence must lie in [0, 1]"),
+        ({"detections": [{"cls": "red", "conf": 0.5, "box": [5, 0, 1, 1]}], "image_size": [10, 10]},
+         "x2 >= x1"),
+        ({"detections": [{"cls": "red", "conf": 0.5}], "image_size": [10, 10]}, "lacks box"),
+        ({"detections": [{"cls": "red", "conf": "high", "box": [0, 0, 1, 1]}], "image_size": [10, 10]},
+         "non-numeric"),
+    ],
+)
+def test_replay_records_are_validated(record, message_part):
+    with pytest.raises(InputError) as info:
+        parse_replay_record(record)
+    assert message_part in str(info.value)

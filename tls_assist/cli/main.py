@@ -1,0 +1,103 @@
+"""``tls-assist COMMAND``: a thin layer over the Python API. Exit status 0 = fine, 1 = some frame or file failed,
+2 = usage error (bad arguments, config or model)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable, Sequence
+
+from tls_assist.errors import TlsAssistError
+
+EXIT_OK, EXIT_FRAME_ERRORS, EXIT_USAGE = 0, 1, 2
+
+
+def add_pipeline_options(parser: argparse.ArgumentParser) -> None:
+    """The switches shared by ``run`` and ``replay``: config file, ablations and phrase bank."""
+    group = parser.add_argument_group("pipeline (each also settable in the YAML config)")
+    group.add_argument("--config", metavar="FILE", help="YAML config; see `tls-assist config --yaml` for all keys")
+    group.add_argument("--no-relevance", action="store_true", help="lights.relevance=false: most confident light")
+    group.add_argument("--no-validation", action="store_true", help="lights.validation=false: no temporal buffer")
+    only = group.add_mutually_exclusive_group()
+    only.add_argument("--tlr-only", action="store_true", help="signs.enabled=false: traffic lights only")
+    only.add_argument("--tsr-only", action="store_true", help="lights.enabled=false: traffic signs only")
+    group.add_argument("--phrases", choices=["paper", "lmdrive"], help="messages.phrases: which phrase bank")
+    group.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="any config key, e.g. --set signs.min_height_px=12 (repeatable; value read as YAML)")
+
+
+def pipeline_overrides(args: argparse.Namespace) -> dict:
+    import yaml
+
+    from tls_assist.errors import ConfigError
+
+    overrides: dict = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set needs KEY=VALUE, got {item!r}")
+        try:
+            overrides[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {key}: value {value!r} is not valid YAML ({exc})") from None
+    if args.no_relevance:
+        overrides["lights.relevance"] = False
+    if args.no_validation:
+        overrides["lights.validation"] = False
+    if args.tlr_only:
+        overrides["signs.enabled"] = False
+    if args.tsr_only:
+        overrides["lights.enabled"] = False
+    if args.phrases:
+        overrides["messages.phrases"] = args.phrases
+    return overrides
+
+
+def _commands() -> dict[str, tuple[str, Callable[[Sequence[str]], int]]]:
+    from tls_assist.cli import config_cmd, run_cmd
+
+    commands = {
+        "run": ("run the pipeline on images, folders of frames or videos", run_cmd.run_main),
+        "replay": ("run stages 3-7 on recorded detections (JSONL)", run_cmd.replay_main),
+        "config": ("print the default config (YAML) or its parameter table", config_cmd.main),
+    }
+    try:
+        from tls_assist.report.cli import main as report_main
+
+        commands["report"] = ("tables from CARLA leaderboard result files", report_main)
+    except ImportError:  # pragma: no cover - only while the module is absent
+        pass
+    try:
+        from tls_assist.training.train import main as train_main
+
+        commands["train"] = ("build the dataset and train a detector (needs the [train] extra)", train_main)
+    except ImportError:  # pragma: no cover
+        pass
+    return commands
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    commands = _commands()
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
+        width = max(map(len, commands))
+        lines = [f"  {name:<{width}}  {text}" for name, (text, _) in commands.items()]
+        print("usage: tls-assist COMMAND [options]   (tls-assist COMMAND --help for its options)\n\ncommands:\n"
+              + "\n".join(lines), file=sys.stderr if argv and argv[0] not in ("-h", "--help") else sys.stdout)
+        if argv and argv[0] not in ("-h", "--help"):
+            print(f"tls-assist: error: unknown command {argv[0]!r}", file=sys.stderr)
+            return EXIT_USAGE
+        return EXIT_OK if argv else EXIT_USAGE
+    _, handler = commands[argv[0]]
+    try:
+        return handler(argv[1:])
+    except TlsAssistError as exc:
+        print(f"tls-assist {argv[0]}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("tls-assist: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,176 @@
+"""``tls-assist run`` (frames -> JSON lines) and ``tls-assist replay`` (recorded detections -> JSON lines)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+from pathlib import Path
+from typing import IO, Iterator, Sequence
+
+from tls_assist.cli.main import EXIT_FRAME_ERRORS, EXIT_OK, EXIT_USAGE, add_pipeline_options, pipeline_overrides
+from tls_assist.config import load_config
+from tls_assist.errors import InputError, TlsAssistError
+from tls_assist.pipeline import Pipeline, parse_replay_record
+from tls_assist.types import VIEW_SINGLE, FrameResult
+
+
+@contextlib.contextmanager
+def _output(path: str | None) -> Iterator[IO[str]]:
+    if path is None:
+        yield sys.stdout
+        return
+    try:
+        handle = open(path, "w", encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot write --out file {path}: {exc.strerror}") from None
+    with handle:
+        yield handle
+
+
+def _emit(out: IO[str], result: FrameResult) -> None:
+    out.write(json.dumps(result.to_record()) + "\n")
+    out.flush()
+
+
+def _progress(total: int | None, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="frame", file=sys.stderr, disable=not enabled or None, dynamic_ncols=True)
+
+
+def run_main(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="tls-assist run",
+        description="Detect traffic lights and signs and print one JSON line per frame. Single view: INPUT... "
+                    "(images, folders of frames sorted by name, videos). Multi-view: --left, --front, --right.")
+    parser.add_argument("inputs", nargs="*", metavar="INPUT", help="image, folder of frames or video (single view)")
+    parser.add_argument("--left", metavar="PATH", help="front-left view (image, folder or video)")
+    parser.add_argument("--front", metavar="PATH", help="front view, for multi-view input")
+    parser.add_argument("--right", metavar="PATH", help="front-right view")
+    parser.add_argument("--out", metavar="FILE", help="write the JSON lines here instead of stdout")
+    parser.add_argument("--save-vis", metavar="DIR", help="write annotated frames (JPEG) to this folder")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_pipeline_options(parser)
+    args = parser.parse_args(argv)
+
+    multi = [args.left, args.front, args.right]
+    if any(multi) and args.inputs:
+        parser.error("give either INPUT... (single view) or --left/--front/--right (multi-view), not both")
+    if any(multi) and not all(multi):
+        parser.error("multi-view needs all of --left, --front and --right (a view may be an empty-able folder)")
+    if not any(multi) and not args.inputs:
+        parser.error("no input: give images, folders or videos, or --left/--front/--right")
+
+    from tls_assist import sources
+
+    overrides = pipeline_overrides(args)
+    overrides["preprocessing.colour_order"] = "bgr"  # frames come from OpenCV's decoders
+    pipeline = Pipeline(load_config(args.config, overrides))
+    vis_dir = _vis_dir(args.save_vis)
+
+    if args.inputs:
+        ticks = ((frame, None, None) for frame in sources.iter_frames(args.inputs))
+        total = sources.count_frames(args.inputs)
+    else:
+        for path in multi:
+            sources._check_path(Path(path))
+        ticks = sources.iter_multi_view(args.left, args.front, args.right)
+        total = sources.count_frames([args.front])
+
+    failures = 0
+    with _output(args.out) as out, _progress(total, not args.no_progress) as bar:
+        for front, left, right in ticks:
+            result = _step(pipeline, front, left, right)
+            failures += result.error is not None
+            _emit(out, result)
+            if vis_dir is not None and result.image is not None:
+                _save_vis(vis_dir, result)
+            bar.update(1)
+    if failures:
+        print(f"tls-assist run: {failures} frame(s) failed; see the 'error' field of their records", file=sys.stderr)
+    return EXIT_FRAME_ERRORS if failures else EXIT_OK
+
+
+def _step(pipeline: Pipeline, front, left, right) -> FrameResult:
+    """One tick; an unreadable front frame becomes an error record, an unreadable side view a fallback."""
+    if front.error is not None:
+        return pipeline.failed(front.error, front.source)
+    side = [None if f is None or f.image is None else f.image for f in (left, right)]
+    result = pipeline.step(front.image, side[0], side[1], source=front.source)
+    for name, view in (("left", left), ("right", right)):
+        if view is not None and view.error is not None:
+            result.reasons.append(f"preprocessing: {name} view unreadable: {view.error}")
+    return result
+
+
+def _vis_dir(path: str | None) -> Path | None:
+    if path is None:
+        return None
+    target = Path(path)
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create --save-vis folder {target}: {exc.strerror}") from None
+    return target
+
+
+def _save_vis(folder: Path, result: FrameResult) -> None:
+    import cv2
+
+    from tls_assist.visualize import annotate
+
+    stem = Path(result.source.split("#")[0]).stem or "frame"
+    cv2.imwrite(str(folder / f"{result.frame:06d}_{stem}.jpg"), annotate(result.image, result))
+
+
+def replay_main(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="tls-assist replay",
+        description="Run relevance, validation, sign filtering, prioritisation and messages on recorded detections: "
+                    "one JSON object per line with 'detections' [{cls, conf, box}] and 'image_size' [height, width] "
+                    "(the output of `tls-assist run` qualifies). Prints the same records as `run`.")
+    parser.add_argument("file", metavar="FILE.jsonl", help="recorded detections, one JSON object per line ('-' = stdin)")
+    parser.add_argument("--out", metavar="FILE", help="write the JSON lines here instead of stdout")
+    add_pipeline_options(parser)
+    args = parser.parse_args(argv)
+
+    pipeline = Pipeline(load_config(args.config, pipeline_overrides(args)), load_detectors=False)
+    if args.file == "-":
+        lines: IO[str] = sys.stdin
+    else:
+        try:
+            lines = open(args.file, encoding="utf-8")
+        except OSError as exc:
+            print(f"tls-assist replay: error: cannot read {args.file}: {exc.strerror}", file=sys.stderr)
+            return EXIT_USAGE
+    failures = 0
+    with lines, _output(args.out) as out:
+        for number, line in enumerate(lines, start=1):
+            if not line.strip():
+                continue
+            result = _replay_line(pipeline, line, number)
+            failures += result.error is not None
+            _emit(out, result)
+    if failures:
+        print(f"tls-assist replay: {failures} line(s) failed; see the 'error' field of their records", file=sys.stderr)
+    return EXIT_FRAME_ERRORS if failures else EXIT_OK
+
+
+def _replay_line(pipeline: Pipeline, line: str, number: int) -> FrameResult:
+    try:
+        data = json.loads(line)
+    except json.JSONDecodeError as exc:
+        data, error = None, f"line {number} is not valid JSON: {exc.msg} at column {exc.colno}"
+    else:
+        error = None
+    source = str(data.get("source", "")) if isinstance(data, dict) else ""
+    if error is None:
+        try:
+            detections, size = parse_replay_record(data)
+            view = str(data.get("view") or VIEW_SINGLE)
+            return pipeline.decide(detections, size, view=view, source=source)
+        except TlsAssistError as exc:
+            error = f"line {number}: {exc}"
+    return pipeline.failed(error, source)

@@ -1,0 +1,310 @@
+"""The one place where every parameter is declared, with its default and meaning.
+
+The defaults are the paper's. ``default.yaml`` (shipped next to this file) and the README's parameter table are
+generated from these declarations (``tls-assist config --yaml`` / ``--markdown``) and a test checks they agree.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from tls_assist.errors import ConfigError
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+DEFAULT_MODEL = PACKAGE_DIR / "models" / "tls_detector.onnx"
+DEFAULT_CONFIG_FILE = PACKAGE_DIR / "default.yaml"
+
+
+def param(default: Any, meaning: str, choices: tuple[Any, ...] | None = None) -> Any:
+    """Declare a parameter: its default, what it means, and optionally its allowed values."""
+    meta = {"meaning": meaning, "choices": choices}
+    if isinstance(default, (dict, list)):
+        return field(default_factory=lambda d=default: _copy(d), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _copy(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _copy(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_copy(v) for v in value]
+    return value
+
+
+@dataclass
+class CameraConfig:
+    yaw_deg: float = param(0.0, "yaw of the camera about the shared optical centre, degrees, positive = right")
+    fov_deg: float = param(100.0, "horizontal field of view, degrees")
+    width: int = param(1200, "image width in pixels the camera delivers")
+    height: int = param(900, "image height in pixels the camera delivers")
+
+
+def _side_camera(yaw: float) -> CameraConfig:
+    return CameraConfig(yaw_deg=yaw, fov_deg=100.0, width=400, height=300)
+
+
+@dataclass
+class RigConfig:
+    """LMDrive's / BEVDriver's front cameras (one optical centre, yaw -60/0/+60)."""
+
+    left: CameraConfig = field(default_factory=lambda: _side_camera(-60.0))
+    front: CameraConfig = field(default_factory=CameraConfig)
+    right: CameraConfig = field(default_factory=lambda: _side_camera(60.0))
+
+
+@dataclass
+class PreprocessingConfig:
+    colour_order: str = param(
+        "rgb", "channel order of the frames handed to the Python API (the CLI reads files itself)",
+        ("rgb", "bgr", "bgra", "rgba"),
+    )
+    multi_view: bool = param(True, "stitch left/front/right into one panorama when all three views are given")
+    stitcher: str = param(
+        "geometric", "geometric: warp maps computed once from the rig; feature: OpenCV feature matching (unknown rigs)",
+        ("geometric", "feature"),
+    )
+    projection: str = param("cylindrical", "panorama surface of the geometric stitcher", ("cylindrical", "planar"))
+    output_height: int = param(720, "panorama height in pixels (the paper's crop)")
+    output_width: int = param(1280, "panorama width in pixels (the paper's crop)")
+    horizon_row: int = param(
+        450, "panorama row of the front camera's optical axis; above the centre keeps overhead lights in the crop"
+    )
+    min_view_std: float = param(2.0, "a view whose pixel standard deviation is below this is blank and unusable")
+    rig: RigConfig = field(default_factory=RigConfig)
+
+
+@dataclass
+class DetectionConfig:
+    light_model: str = param(str(DEFAULT_MODEL), "ONNX model for traffic lights (the shipped fused model by default)")
+    sign_model: str = param(
+        str(DEFAULT_MODEL), "ONNX model for traffic signs; when it is the light model's file it runs once for both"
+    )
+    backend: str = param("onnxruntime", "inference backend", ("onnxruntime",))
+    threads: int = param(0, "CPU threads of the inference session; 0 lets the backend choose")
+    imgsz: int = param(1280, "longest side of the detector input in pixels (letterboxed, stride 32)")
+    nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")
+    light_conf: dict = param(
+        {"red": 0.25, "yellow": 0.25, "green": 0.25, "off": 0.25}, "confidence threshold per light state"
+    )
+    sign_conf: dict = param(
+        {"stop": 0.25, "yield": 0.25, "speed_30": 0.25, "speed_60": 0.25, "speed_90": 0.25},
+        "confidence threshold per sign class",
+    )
+
+
+@dataclass
+class LightsConfig:
+    enabled: bool = param(True, "traffic light recognition (TLR) on; off = TSR-only")
+    relevance: bool = param(True, "relevance prediction (majority vote); off = the single most confident light")
+    validation: bool = param(True, "state validation (weighted temporal buffer); off = this frame's state")
+    buffer_size: int = param(3, "N, frames in the validation buffer (the current one and N-1 past)")
+    state_weights: dict = param(
+        {"red": 3.0, "green": 2.0, "yellow": 1.0, "off": 0.0, "none": 0.0},
+        "S(c), criticality of each state in the validation score",
+    )
+    priority: list = param(["red", "yellow", "green", "off"], "order that breaks ties (relevance and validation)")
+
+
+@dataclass
+class SignsConfig:
+    enabled: bool = param(True, "traffic sign recognition (TSR) on; off = TLR-only")
+    min_height_px: float = param(10.0, "signs with a box shorter than this are too far away to act on")
+    duplicate_iou: float = param(0.3, "same-class boxes overlapping more than this are one sign")
+    priority: list = param(["stop", "yield", "speed_30", "speed_60", "speed_90"], "most to least important")
+
+
+@dataclass
+class MessagesConfig:
+    phrases: str = param("paper", "phrase bank: the paper's templates or LMDrive's training phrases", ("paper", "lmdrive"))
+    paraphrase: str = param(
+        "first", "which of a bank's paraphrases to use: always the first, or a seeded random one", ("first", "random")
+    )
+    seed: int = param(0, "seed of the random paraphrase choice")
+    separator: str = param(" ", "text between the light message and the sign message")
+
+
+@dataclass
+class PipelineConfig:
+    preprocessing: PreprocessingConfig = field(default_factory=PreprocessingConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    lights: LightsConfig = field(default_factory=LightsConfig)
+    signs: SignsConfig = field(default_factory=SignsConfig)
+    messages: MessagesConfig = field(default_factory=MessagesConfig)
+
+    def validate(self) -> "PipelineConfig":
+        """Check cross-field rules; raises ConfigError with the key that is wrong."""
+        if not (self.lights.enabled or self.signs.enabled):
+            raise ConfigError("lights.enabled and signs.enabled are both false: nothing would be detected")
+        if self.lights.buffer_size < 1:
+            raise ConfigError(f"lights.buffer_size must be >= 1, got {self.lights.buffer_size}")
+        _check_keys("lights.state_weights", self.lights.state_weights, ("red", "yellow", "green", "off", "none"))
+        _check_keys("detection.light_conf", self.detection.light_conf, ("red", "yellow", "green", "off"))
+        _check_keys("detection.sign_conf", self.detection.sign_conf, ("stop", "yield", "speed_30", "speed_60", "speed_90"))
+        _check_permutation("lights.priority", self.lights.priority, ("red", "yellow", "green", "off"))
+        _check_permutation("signs.priority", self.signs.priority, ("stop", "yield", "speed_30", "speed_60", "speed_90"))
+        for key, value in (*self.detection.light_conf.items(), *self.detection.sign_conf.items()):
+            if not 0.0 <= float(value) <= 1.0:
+                raise ConfigError(f"confidence threshold for {key} must lie in [0, 1], got {value}")
+        if self.detection.imgsz < 32 or self.detection.imgsz % 32:
+            raise ConfigError(f"detection.imgsz must be a multiple of 32 and >= 32, got {self.detection.imgsz}")
+        if not 0.0 < self.detection.nms_iou <= 1.0:
+            raise ConfigError(f"detection.nms_iou must lie in (0, 1], got {self.detection.nms_iou}")
+        pre = self.preprocessing
+        if pre.output_height < 32 or pre.output_width < 32 or not 0 <= pre.horizon_row < pre.output_height:
+            raise ConfigError("preprocessing.output_height/width must be >= 32 and horizon_row inside the panorama")
+        return self
+
+
+def _check_keys(name: str, mapping: Mapping, expected: tuple[str, ...]) -> None:
+    if set(mapping) != set(expected):
+        raise ConfigError(f"{name} must have exactly the keys {', '.join(expected)}, got {', '.join(map(str, mapping))}")
+
+
+def _check_permutation(name: str, values: list, expected: tuple[str, ...]) -> None:
+    if sorted(values) != sorted(expected):
+        raise ConfigError(f"{name} must list each of {', '.join(expected)} once, got {values}")
+
+
+# --- loading -------------------------------------------------------------------------------------------------
+
+
+def _merge(obj: Any, data: Mapping[str, Any], prefix: str) -> None:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{prefix.rstrip('.') or 'the config'} must be a mapping of keys, got {type(data).__name__}")
+    hints = typing.get_type_hints(type(obj))
+    fields = {f.name: f for f in dataclasses.fields(obj)}
+    for key, value in data.items():
+        name = f"{prefix}{key}"
+        if key not in fields:
+            known = ", ".join(fields)
+            raise ConfigError(f"unknown config key {name!r}; known keys here: {known}")
+        current = getattr(obj, key)
+        if value is None and key.endswith("_model"):
+            setattr(obj, key, str(DEFAULT_MODEL))
+            continue
+        if dataclasses.is_dataclass(current):
+            _merge(current, value, name + ".")
+            continue
+        setattr(obj, key, _coerce(name, value, hints[key], fields[key].metadata.get("choices")))
+
+
+def _coerce(name: str, value: Any, hint: Any, choices: tuple | None) -> Any:
+    try:
+        if hint is bool:
+            if not isinstance(value, bool):
+                raise TypeError
+            out: Any = value
+        elif hint is int:
+            if isinstance(value, bool) or float(value) != int(value):
+                raise TypeError
+            out = int(value)
+        elif hint is float:
+            if isinstance(value, bool):
+                raise TypeError
+            out = float(value)
+        elif hint is str:
+            if not isinstance(value, str):
+                raise TypeError
+            out = value
+        elif hint is dict:
+            if not isinstance(value, Mapping):
+                raise TypeError
+            out = {str(k): float(v) for k, v in value.items()}
+        elif hint is list:
+            if not isinstance(value, list):
+                raise TypeError
+            out = [str(v) for v in value]
+        else:  # pragma: no cover - every declared hint is handled above
+            out = value
+    except (TypeError, ValueError):
+        raise ConfigError(f"config key {name!r} must be of type {hint.__name__}, got {value!r}") from None
+    if choices and out not in choices:
+        raise ConfigError(f"config key {name!r} must be one of {', '.join(map(str, choices))}, got {out!r}")
+    return out
+
+
+def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> PipelineConfig:
+    """Defaults, then the YAML file (if any), then dotted ``overrides`` such as ``{"lights.relevance": False}``."""
+    config = PipelineConfig()
+    if path is not None:
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from None
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"config file {path} is not valid YAML: {exc}") from None
+        _merge(config, data or {}, "")
+    for dotted, value in (overrides or {}).items():
+        *parents, leaf = dotted.split(".")
+        nested: dict[str, Any] = {leaf: value}
+        for parent in reversed(parents):
+            nested = {parent: nested}
+        _merge(config, nested, "")
+    return config.validate()
+
+
+def config_to_dict(config: PipelineConfig) -> dict[str, Any]:
+    return dataclasses.asdict(config)
+
+
+# --- documentation generated from the declarations ----------------------------------------------------------
+
+
+def _walk(obj: Any, prefix: str = ""):
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            yield from _walk(value, f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}", value, f.metadata.get("meaning", ""), f.metadata.get("choices")
+
+
+def parameter_table(config: PipelineConfig | None = None) -> str:
+    """Markdown table of every key, its default and its meaning (the README embeds it)."""
+    rows = ["| key | default | meaning |", "|---|---|---|"]
+    for key, value, meaning, choices in _walk(config or PipelineConfig()):
+        shown = "(shipped model)" if key.endswith("_model") else yaml.safe_dump(value, default_flow_style=True, sort_keys=False).strip()
+        shown = shown.removesuffix("\n...").removesuffix("...").strip()
+        extra = f" ({' / '.join(map(str, choices))})" if choices else ""
+        rows.append(f"| `{key}` | `{shown}` | {meaning}{extra} |")
+    return "\n".join(rows) + "\n"
+
+
+def default_yaml() -> str:
+    """The commented default config, generated so it can never drift from the declarations."""
+    lines = [
+        "# tls-assist default configuration (generated by `tls-assist config --yaml`; the defaults are the paper's).",
+        "# Copy it, change what you need and pass it with --config FILE. Unknown keys are an error.",
+    ]
+
+    def emit(obj: Any, indent: int) -> None:
+        pad = "  " * indent
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if dataclasses.is_dataclass(value):
+                lines.append(f"{pad}{f.name}:")
+                emit(value, indent + 1)
+                continue
+            meaning = f.metadata.get("meaning", "")
+            choices = f.metadata.get("choices")
+            if choices:
+                meaning += f" ({' | '.join(map(str, choices))})"
+            if f.name.endswith("_model"):
+                lines.append(f"{pad}# {meaning}; a relative path is read from the current directory")
+                lines.append(f"{pad}{f.name}: null  # null = the model shipped in tls_assist/models/")
+                continue
+            dumped = yaml.safe_dump({f.name: value}, default_flow_style=True, width=1000, sort_keys=False).strip()
+            lines.append(f"{pad}# {meaning}")
+            lines.append(f"{pad}{dumped[1:-1]}")
+
+    emit(PipelineConfig(), 0)
+    return "\n".join(lines) + "\n"

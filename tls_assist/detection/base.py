@@ -1,0 +1,19 @@
+"""What the pipeline needs from a detector; any object with these members will do (e.g. a test double)."""
+
+from __future__ import annotations
+
+from typing import Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from tls_assist.types import Detection
+
+
+@runtime_checkable
+class Detector(Protocol):
+    #: Class names the model can output, restricted to tls_assist.types.ALL_CLASSES.
+    class_names: Sequence[str]
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        """Detections in pixel coordinates of ``image`` (H x W x 3 uint8 RGB), most confident first."""
+        ...

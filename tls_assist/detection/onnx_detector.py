@@ -1,0 +1,81 @@
+"""ONNX Runtime backend: loads an Ultralytics-exported YOLO model once and reuses session and buffers."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from tls_assist.detection.yolo_decode import LetterboxPlan, decode_yolo, plan_letterbox
+from tls_assist.errors import InputError, ModelError
+from tls_assist.types import ALL_CLASSES, Detection
+
+
+def read_class_names(metadata: Mapping[str, str], path: Path) -> list[str]:
+    """Ultralytics stores ``names`` as the repr of a dict {id: name} in the ONNX metadata."""
+    raw = metadata.get("names")
+    if raw is None:
+        raise ModelError(f"model {path} has no 'names' metadata; export it with Ultralytics (model.export(format='onnx'))")
+    try:
+        names = ast.literal_eval(raw)
+    except (ValueError, SyntaxError):
+        raise ModelError(f"model {path} has unreadable 'names' metadata: {raw[:80]!r}") from None
+    if isinstance(names, dict):
+        names = [names[k] for k in sorted(names)]
+    return [str(n) for n in names]
+
+
+class OnnxDetector:
+    """A YOLO detector on ONNX Runtime (CPU). ``thresholds`` maps class name -> confidence floor; classes absent
+    from it are never reported, so one fused model can serve as the light detector and the sign detector."""
+
+    def __init__(self, model_path: str | Path, thresholds: Mapping[str, float], imgsz: int = 1280,
+                 nms_iou: float = 0.5, threads: int = 0) -> None:
+        import onnxruntime as ort
+
+        self.path = Path(model_path)
+        if not self.path.is_file():
+            raise ModelError(f"model file {self.path} not found; point detection.light_model / sign_model at an "
+                             "ONNX file, or reinstall tls-assist to restore the shipped model")
+        options = ort.SessionOptions()
+        options.log_severity_level = 3
+        if threads > 0:
+            options.intra_op_num_threads = threads
+        try:
+            self.session = ort.InferenceSession(str(self.path), options, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types for corrupt files
+            raise ModelError(f"model file {self.path} cannot be loaded by onnxruntime ({exc}); it is corrupt or "
+                             "not an ONNX model") from None
+        model_input = self.session.get_inputs()[0]
+        if len(model_input.shape) != 4:
+            raise ModelError(f"model {self.path} takes input of shape {model_input.shape}; expected N x 3 x H x W")
+        self.input_name = model_input.name
+        h, w = model_input.shape[2:]
+        self.fixed_hw = (h, w) if isinstance(h, int) and isinstance(w, int) else None
+        self.model_classes = read_class_names(self.session.get_modelmeta().custom_metadata_map, self.path)
+        self.class_names = [n for n in self.model_classes if n in thresholds]
+        if not self.class_names:
+            raise ModelError(f"model {self.path} knows none of the classes asked for ({', '.join(thresholds)}); "
+                             f"its classes are {', '.join(self.model_classes)}")
+        unknown = [n for n in self.class_names if n not in ALL_CLASSES]
+        if unknown:
+            raise ModelError(f"model {self.path} has classes tls-assist does not know: {unknown}")
+        self.thresholds = np.array([thresholds.get(n, np.inf) for n in self.model_classes], dtype=np.float32)
+        self.imgsz = imgsz
+        self.nms_iou = nms_iou
+        self._plans: dict[tuple[int, int], LetterboxPlan] = {}
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+            raise InputError(f"detector input must be an H x W x 3 uint8 RGB array, got "
+                             f"{getattr(image, 'shape', type(image).__name__)}")
+        hw = image.shape[:2]
+        plan = self._plans.get(hw)
+        if plan is None:
+            plan = self._plans[hw] = plan_letterbox(hw, self.imgsz, self.fixed_hw)
+        output = self.session.run(None, {self.input_name: plan.fill(image)})[0]
+        boxes, scores, classes = decode_yolo(output, plan, hw, self.thresholds, self.nms_iou)
+        return [Detection(self.model_classes[c], float(min(s, 1.0)), tuple(b)) for b, s, c in
+                zip(boxes.tolist(), scores.tolist(), classes.tolist())]

@@ -1,0 +1,184 @@
+"""The seven stages wired together: the Python API behind every command and integration.
+
+The core knows nothing of CARLA or of any agent: it takes frames (numpy arrays) and a config and returns a
+``FrameResult`` with the decision and the reasons for it.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from tls_assist.config import PipelineConfig, load_config
+from tls_assist.detection import Detector, OnnxDetector
+from tls_assist.errors import InputError, TlsAssistError
+from tls_assist.lights import StateValidator, predict_relevant_state
+from tls_assist.messages import MessageGenerator
+from tls_assist.preprocessing import Preprocessor
+from tls_assist.signs import filter_signs, prioritise_signs
+from tls_assist.types import NONE, VIEW_SINGLE, Detection, FrameResult
+
+
+class _Clock:
+    """Accumulates per-stage wall time in milliseconds."""
+
+    def __init__(self) -> None:
+        self.timings: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.timings[stage] = self.timings.get(stage, 0.0) + (now - self._last) * 1000.0
+        self._last = now
+
+
+class Pipeline:
+    """``step(frame)`` or ``step(front, left=..., right=...)`` per tick; ``reset()`` at the start of each route.
+
+    ``detectors`` lets a caller inject ready detectors ``{"lights": ..., "signs": ...}`` (the same object for both
+    when one fused model serves both); otherwise the models named in the config are loaded once, here, so a
+    missing or broken model file fails at start-up and not in the driving loop.
+    """
+
+    def __init__(self, config: PipelineConfig | None = None, detectors: Mapping[str, Detector] | None = None,
+                 load_detectors: bool = True) -> None:
+        self.config = (config or PipelineConfig()).validate()
+        self.preprocessor = Preprocessor(self.config.preprocessing)
+        self.validator = StateValidator(self.config.lights.buffer_size, self.config.lights.state_weights,
+                                        self.config.lights.priority)
+        self.messages = MessageGenerator(self.config.messages)
+        if detectors is not None:
+            self.detectors = dict(detectors)
+        elif load_detectors:
+            self.detectors = self._load_detectors()
+        else:
+            self.detectors = {}  # decision stages only (replay)
+        self._frame_index = 0
+
+    @classmethod
+    def from_config(cls, path: str | Path | None = None, **overrides: Any) -> "Pipeline":
+        """Build from a YAML file and dotted overrides, e.g. ``Pipeline.from_config(**{"lights.relevance": False})``."""
+        return cls(load_config(path, overrides))
+
+    def _load_detectors(self) -> dict[str, Detector]:
+        det = self.config.detection
+        wanted: dict[str, tuple[str, dict[str, float]]] = {}
+        if self.config.lights.enabled:
+            wanted["lights"] = (det.light_model, dict(det.light_conf))
+        if self.config.signs.enabled:
+            wanted["signs"] = (det.sign_model, dict(det.sign_conf))
+        # One session per distinct model file: a fused model runs once per frame for lights and signs.
+        by_file: dict[str, dict[str, float]] = {}
+        for model, thresholds in wanted.values():
+            by_file.setdefault(str(Path(model).resolve()), {}).update(thresholds)
+        sessions = {path: OnnxDetector(path, thresholds, det.imgsz, det.nms_iou, det.threads)
+                    for path, thresholds in by_file.items()}
+        return {family: sessions[str(Path(model).resolve())] for family, (model, _) in wanted.items()}
+
+    def reset(self) -> None:
+        """Forget the temporal state (a new route)."""
+        self.validator.reset()
+        self.messages.reset()
+        self._frame_index = 0
+
+    # --- per frame -------------------------------------------------------------------------------------------
+
+    def _next_frame(self) -> int:
+        self._frame_index += 1
+        return self._frame_index - 1
+
+    def failed(self, error: str, source: str = "") -> FrameResult:
+        """The record of a frame that could not be used at all (e.g. an undecodable file); the temporal state is
+        left as it was."""
+        return FrameResult(frame=self._next_frame(), source=source, error=error)
+
+    def step(self, front: np.ndarray | None = None, left: np.ndarray | None = None,
+             right: np.ndarray | None = None, *, source: str = "") -> FrameResult:
+        """Run all stages on one tick. Bad input gives a result with ``error`` set and leaves the temporal state
+        untouched, so one corrupt frame never costs the route its history."""
+        frame = self._next_frame()
+        clock = _Clock()
+        try:
+            prepared = self.preprocessor.prepare(front, left, right)
+        except TlsAssistError as exc:
+            return FrameResult(frame=frame, source=source, error=str(exc), timings_ms=clock.timings)
+        clock.lap("preprocess")
+        detections = self._detect(prepared.image, clock)
+        reasons = [f"preprocessing: {r}" for r in prepared.reasons]
+        result = self._decide(frame, source, detections, prepared.size, prepared.view, reasons, clock)
+        result.image = prepared.image
+        return result
+
+    def _detect(self, image: np.ndarray, clock: _Clock) -> list[Detection]:
+        seen: dict[int, list[Detection]] = {}
+        for family, detector in self.detectors.items():
+            if id(detector) not in seen:
+                seen[id(detector)] = detector.detect(image)
+                clock.lap("detection" if len(set(map(id, self.detectors.values()))) == 1 else f"{family}_detection")
+        return [d for found in seen.values() for d in found]
+
+    def decide(self, detections: Sequence[Detection], image_size: tuple[int, int], view: str = VIEW_SINGLE,
+               source: str = "") -> FrameResult:
+        """Stages 3-7 on given detections (``tls-assist replay``); advances the temporal state like ``step``."""
+        frame = self._next_frame()
+        return self._decide(frame, source, list(detections), image_size, view, [], _Clock())
+
+    def _decide(self, frame: int, source: str, detections: list[Detection], image_size: tuple[int, int],
+                view: str, reasons: list[str], clock: _Clock) -> FrameResult:
+        cfg = self.config
+        kept = [d for d in detections if self._passes_threshold(d)]
+        lights = [d for d in kept if d.is_light] if cfg.lights.enabled else []
+        signs = [d for d in kept if d.is_sign] if cfg.signs.enabled else []
+        counted: list[Detection] = []
+
+        light_raw = light = NONE
+        if cfg.lights.enabled:
+            light_raw, decisive, why = predict_relevant_state(lights, cfg.lights.priority, cfg.lights.relevance)
+            counted.extend(decisive)
+            reasons.append(f"relevance: {why}")
+            clock.lap("relevance")
+            if cfg.lights.validation:
+                light, why = self.validator.update(light_raw)
+                reasons.append(f"validation: {why}")
+            else:
+                light = light_raw
+            clock.lap("validation")
+
+        sign = NONE
+        if cfg.signs.enabled:
+            filtered, dropped = filter_signs(signs, cfg.signs.min_height_px, cfg.signs.duplicate_iou)
+            sign, why = prioritise_signs(filtered, cfg.signs.priority)
+            counted.extend(d for d in filtered if d.cls == sign)
+            reasons.extend(f"signs: {r}" for r in [*dropped, why])
+            clock.lap("signs")
+
+        message = self.messages.compose(light, sign)
+        clock.lap("message")
+        clock.timings["total"] = sum(clock.timings.values())
+        return FrameResult(frame=frame, source=source, light=light, light_raw=light_raw, sign=sign, message=message,
+                           detections=kept, counted=counted, view=view, image_size=tuple(image_size),
+                           timings_ms=clock.timings, reasons=reasons)
+
+    def _passes_threshold(self, detection: Detection) -> bool:
+        det = self.config.detection
+        table = det.light_conf if detection.is_light else det.sign_conf
+        return detection.conf >= table[detection.cls]
+
+
+def parse_replay_record(data: Any) -> tuple[list[Detection], tuple[int, int]]:
+    """Validate one replay line: ``detections`` (list of {cls, conf, box}) and ``image_size`` [height, width]."""
+    if not isinstance(data, Mapping):
+        raise InputError(f"a replay record must be a JSON object, got {type(data).__name__}")
+    for key in ("detections", "image_size"):
+        if key not in data:
+            raise InputError(f"replay record lacks {key!r} (needs 'detections' and 'image_size' [height, width])")
+    size = data["image_size"]
+    if (not isinstance(size, list) or len(size) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in size)):
+        raise InputError(f"image_size must be [height, width] with positive numbers, got {size!r}")
+    if not isinstance(data["detections"], list):
+        raise InputError(f"detections must be a list, got {type(data['detections']).__name__}")
+    return [Detection.from_dict(d) for d in data["detections"]], (int(size[0]), int(size[1]))
