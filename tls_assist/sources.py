@@ -27,7 +27,9 @@ class Frame:
     error: str | None = None
 
 
-def _check_path(path: Path) -> None:
+def check_input(path: str | Path) -> None:
+    """Raise InputError unless ``path`` can be a frame source (checked before any model is loaded)."""
+    path = Path(path)
     if not path.exists():
         raise InputError(f"input {path} does not exist")
     if path.is_dir():
@@ -75,7 +77,7 @@ def iter_frames(inputs: Sequence[str | Path]) -> Iterator[Frame]:
     """All frames of all inputs, in order. Raises InputError up front for a path that cannot be a source."""
     paths = [Path(p) for p in inputs]
     for path in paths:
-        _check_path(path)
+        check_input(path)
     for path in paths:
         for item in _expand(path):
             if item.suffix.lower() in VIDEO_SUFFIXES:

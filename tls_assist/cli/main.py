@@ -91,6 +91,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     _, handler = commands[argv[0]]
     try:
         return handler(argv[1:])
+    except SystemExit as exc:  # argparse: --help (0) or a usage error it already printed (2)
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     except TlsAssistError as exc:
         print(f"tls-assist {argv[0]}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -59,12 +59,14 @@ def run_main(argv: Sequence[str]) -> int:
     if any(multi) and args.inputs:
         parser.error("give either INPUT... (single view) or --left/--front/--right (multi-view), not both")
     if any(multi) and not all(multi):
-        parser.error("multi-view needs all of --left, --front and --right (a view may be an empty-able folder)")
+        parser.error("multi-view needs all of --left, --front and --right (each an image, folder or video)")
     if not any(multi) and not args.inputs:
         parser.error("no input: give images, folders or videos, or --left/--front/--right")
 
     from tls_assist import sources
 
+    for path in args.inputs or multi:
+        sources.check_input(path)
     overrides = pipeline_overrides(args)
     overrides["preprocessing.colour_order"] = "bgr"  # frames come from OpenCV's decoders
     pipeline = Pipeline(load_config(args.config, overrides))
@@ -74,8 +76,6 @@ def run_main(argv: Sequence[str]) -> int:
         ticks = ((frame, None, None) for frame in sources.iter_frames(args.inputs))
         total = sources.count_frames(args.inputs)
     else:
-        for path in multi:
-            sources._check_path(Path(path))
         ticks = sources.iter_multi_view(args.left, args.front, args.right)
         total = sources.count_frames([args.front])
 

@@ -1,0 +1,73 @@
+import cv2
+import numpy as np
+import pytest
+
+from tls_assist.config import DEFAULT_MODEL
+from tls_assist.detection import Detector, OnnxDetector
+from tls_assist.errors import InputError, ModelError
+from tls_assist.types import ALL_CLASSES, LIGHT_STATES, SIGN_CLASSES
+
+ALL = {name: 0.25 for name in ALL_CLASSES}
+
+
+@pytest.fixture(scope="module")
+def detector():
+    return OnnxDetector(DEFAULT_MODEL, ALL, imgsz=640)
+
+
+def test_shipped_model_is_small_and_knows_all_nine_classes(detector):
+    assert DEFAULT_MODEL.stat().st_size < 20 * 1024 * 1024
+    assert detector.model_classes == list(ALL_CLASSES)
+    assert isinstance(detector, Detector)
+
+
+def test_detections_are_in_input_pixels(detector, example_frames):
+    image = cv2.cvtColor(cv2.imread(str(example_frames[6])), cv2.COLOR_BGR2RGB)
+    found = detector.detect(image)
+    assert found, "no detection on a frame with a large red light"
+    for d in found:
+        assert 0 <= d.box[0] <= d.box[2] <= 640 and 0 <= d.box[1] <= d.box[3] <= 380
+    # the same frame, twice as large, gives the same objects at twice the coordinates (letterbox mapping)
+    big = cv2.resize(image, (1280, 760), interpolation=cv2.INTER_LINEAR)
+    found_big = OnnxDetector(DEFAULT_MODEL, ALL, imgsz=640).detect(big)
+    best, best_big = found[0], found_big[0]
+    assert best.cls == best_big.cls
+    np.testing.assert_allclose(np.array(best_big.box) / 2, best.box, atol=3)
+
+
+def test_thresholds_restrict_the_classes(example_frames):
+    image = cv2.cvtColor(cv2.imread(str(example_frames[6])), cv2.COLOR_BGR2RGB)
+    signs_only = OnnxDetector(DEFAULT_MODEL, {c: 0.05 for c in SIGN_CLASSES}, imgsz=640)
+    assert signs_only.class_names == list(SIGN_CLASSES)
+    assert all(d.cls in SIGN_CLASSES for d in signs_only.detect(image))
+    lights_only = OnnxDetector(DEFAULT_MODEL, {c: 0.05 for c in LIGHT_STATES}, imgsz=640)
+    assert all(d.cls in LIGHT_STATES for d in lights_only.detect(image))
+
+
+@pytest.mark.parametrize(
+    "image, message_part",
+    [
+        (np.zeros((10, 10), np.uint8), "H x W x 3 uint8"),
+        (np.zeros((10, 10, 4), np.uint8), "H x W x 3 uint8"),
+        (np.zeros((10, 10, 3), np.float32), "H x W x 3 uint8"),
+        ("not an image", "H x W x 3 uint8"),
+    ],
+)
+def test_bad_images(detector, image, message_part):
+    with pytest.raises(InputError, match=None) as info:
+        detector.detect(image)
+    assert message_part in str(info.value)
+
+
+def test_missing_and_broken_model_files(tmp_path):
+    with pytest.raises(ModelError, match="not found"):
+        OnnxDetector(tmp_path / "missing.onnx", ALL)
+    broken = tmp_path / "broken.onnx"
+    broken.write_bytes(b"\x08\x01garbage")
+    with pytest.raises(ModelError, match="cannot be loaded"):
+        OnnxDetector(broken, ALL)
+
+
+def test_a_model_without_the_wanted_classes_is_refused():
+    with pytest.raises(ModelError, match="knows none of the classes"):
+        OnnxDetector(DEFAULT_MODEL, {"pedestrian": 0.5})
