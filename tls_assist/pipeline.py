@@ -78,6 +78,18 @@ class Pipeline:
                     for path, thresholds in by_file.items()}
         return {family: sessions[str(Path(model).resolve())] for family, (model, _) in wanted.items()}
 
+    def warm_up(self, detectors: bool = True) -> None:
+        """Pay the one-off costs now, before driving starts: the stitcher's maps for the rig's view sizes and
+        (with ``detectors``) the detectors' first inference. Leaves the temporal state untouched."""
+        pre = self.config.preprocessing
+        channels = 4 if pre.colour_order in ("bgra", "rgba") else 3
+        rng = np.random.default_rng(0)
+        views = [rng.integers(0, 255, (cam.height, cam.width, channels), dtype=np.uint8)
+                 for cam in (pre.rig.front, pre.rig.left, pre.rig.right)]
+        prepared = self.preprocessor.prepare(*views) if pre.multi_view else self.preprocessor.prepare(views[0])
+        for detector in {id(d): d for d in self.detectors.values()}.values() if detectors else ():
+            detector.detect(prepared.image)
+
     def reset(self) -> None:
         """Forget the temporal state (a new route)."""
         self.validator.reset()
@@ -155,11 +167,11 @@ class Pipeline:
             reasons.extend(f"signs: {r}" for r in [*dropped, why])
             clock.lap("signs")
 
-        message = self.messages.compose(light, sign)
+        light_message, sign_message, message = self.messages.compose_parts(light, sign)
         clock.lap("message")
         clock.timings["total"] = sum(clock.timings.values())
         return FrameResult(frame=frame, source=source, light=light, light_raw=light_raw, sign=sign, message=message,
-                           detections=kept, counted=counted, view=view, image_size=tuple(image_size),
+                           light_message=light_message, sign_message=sign_message, detections=kept, counted=counted, view=view, image_size=tuple(image_size),
                            timings_ms=clock.timings, reasons=reasons)
 
     def _passes_threshold(self, detection: Detection) -> bool:

@@ -136,6 +136,8 @@ class FrameResult:
     light_raw: str = NONE
     sign: str = NONE
     message: str = ""
+    light_message: str = ""  # the light part of ``message``
+    sign_message: str = ""  # the sign part of ``message``
     detections: list[Detection] = field(default_factory=list)
     counted: list[Detection] = field(default_factory=list)  # the detections that decided light and sign
     view: str = VIEW_SINGLE

@@ -53,44 +53,39 @@ def pipeline_overrides(args: argparse.Namespace) -> dict:
     return overrides
 
 
-def _commands() -> dict[str, tuple[str, Callable[[Sequence[str]], int]]]:
-    from tls_assist.cli import config_cmd, run_cmd
+# command -> (module:function taking argv and returning the exit status, one-line help); imported on use only,
+# so one command's optional dependencies never slow down or break another
+COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("tls_assist.cli.run_cmd:run_main", "run the pipeline on images, folders of frames or videos"),
+    "replay": ("tls_assist.cli.run_cmd:replay_main", "run stages 3-7 on recorded detections (JSONL)"),
+    "config": ("tls_assist.cli.config_cmd:main", "print the default config (YAML) or its parameter table"),
+    "report": ("tls_assist.report.cli:main", "tables from CARLA leaderboard result files"),
+    "serve": ("tls_assist.integrations.service:serve_main", "local service for agents in other Python environments"),
+    "train": ("tls_assist.training.train:main", "build the dataset and train a detector (needs the [train] extra)"),
+}
 
-    commands = {
-        "run": ("run the pipeline on images, folders of frames or videos", run_cmd.run_main),
-        "replay": ("run stages 3-7 on recorded detections (JSONL)", run_cmd.replay_main),
-        "config": ("print the default config (YAML) or its parameter table", config_cmd.main),
-    }
-    try:
-        from tls_assist.report.cli import main as report_main
 
-        commands["report"] = ("tables from CARLA leaderboard result files", report_main)
-    except ImportError:  # pragma: no cover - only while the module is absent
-        pass
-    try:
-        from tls_assist.training.train import main as train_main
+def _handler(name: str) -> Callable[[Sequence[str]], int]:
+    import importlib
 
-        commands["train"] = ("build the dataset and train a detector (needs the [train] extra)", train_main)
-    except ImportError:  # pragma: no cover
-        pass
-    return commands
+    module, function = COMMANDS[name][0].split(":")
+    return getattr(importlib.import_module(module), function)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    commands = _commands()
+    commands = COMMANDS
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
         width = max(map(len, commands))
-        lines = [f"  {name:<{width}}  {text}" for name, (text, _) in commands.items()]
+        lines = [f"  {name:<{width}}  {text}" for name, (_, text) in commands.items()]
         print("usage: tls-assist COMMAND [options]   (tls-assist COMMAND --help for its options)\n\ncommands:\n"
               + "\n".join(lines), file=sys.stderr if argv and argv[0] not in ("-h", "--help") else sys.stdout)
         if argv and argv[0] not in ("-h", "--help"):
             print(f"tls-assist: error: unknown command {argv[0]!r}", file=sys.stderr)
             return EXIT_USAGE
         return EXIT_OK if argv else EXIT_USAGE
-    _, handler = commands[argv[0]]
     try:
-        return handler(argv[1:])
+        return _handler(argv[0])(argv[1:])
     except SystemExit as exc:  # argparse: --help (0) or a usage error it already printed (2)
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     except TlsAssistError as exc:

@@ -34,7 +34,11 @@ class MessageGenerator:
     def sign_message(self, sign: str) -> str:
         return self._phrase("signs", sign)
 
+    def compose_parts(self, light_state: str, sign: str) -> tuple[str, str, str]:
+        """(light message, sign message, the notice = both joined); empty strings where nothing is to be said."""
+        light, sign_text = self.light_message(light_state), self.sign_message(sign)
+        return light, sign_text, self.config.separator.join(p for p in (light, sign_text) if p)
+
     def compose(self, light_state: str, sign: str) -> str:
         """The notice; an empty string when neither part has anything to say."""
-        parts = [self.light_message(light_state), self.sign_message(sign)]
-        return self.config.separator.join(p for p in parts if p)
+        return self.compose_parts(light_state, sign)[2]
