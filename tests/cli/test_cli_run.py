@@ -15,7 +15,7 @@ LABELS = Path(__file__).resolve().parents[2] / "examples" / "carla" / "labels"
 
 
 def run(capsys, *argv):
-    code = main([*map(str, argv), "--no-progress"])
+    code = main([*map(str, argv), *(["--no-progress"] if argv[0] == "run" else [])])
     out, err = capsys.readouterr()
     return code, [json.loads(line) for line in out.splitlines()], err
 

@@ -1,0 +1,149 @@
+"""Dataset builder: tiling rules (table), YAML names, split hygiene and determinism on real data."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from tls_assist.training import dataset as ds
+from tls_assist.types import ALL_CLASSES
+
+DATA = Path("/work/shared/data")
+needs_data = pytest.mark.skipif(not (DATA / "carla_od" / "images").is_dir(),
+                                reason=f"shared data packs not present under {DATA}")
+
+
+@pytest.mark.parametrize(
+    "name, box, window, expect_kept",
+    [
+        ("inside_native", (100, 100, 110, 120), (50, 50, 320), [(50, 50, 60, 70)]),
+        ("inside_upscaled_2x", (100, 100, 110, 120), (50, 50, 160), [(100, 100, 120, 140)]),
+        ("outside_dropped", (500, 100, 510, 120), (0, 0, 320), []),
+        ("mostly_cut_masked", (315, 100, 335, 120), (0, 0, 320), []),
+        ("slightly_cut_kept", (305, 100, 325, 120), (0, 0, 320), [(305, 100, 320, 120)]),
+        ("too_small_masked", (100, 100, 102, 102), (0, 0, 320), []),
+    ],
+)
+def test_cut_tile_table(name, box, window, expect_kept):
+    img = np.full((380, 640, 3), 90, np.uint8)
+    tile, kept = ds.cut_tile(img, [("red", box)], window, 320, min_visible=0.5, min_box_px=3)
+    assert tile.shape == (320, 320, 3), name
+    got = [tuple(round(v, 3) for v in b) for _, b in kept]
+    assert got == [tuple(float(v) for v in e) for e in expect_kept], name
+
+
+def test_cut_tile_masks_the_cut_box():
+    img = np.full((380, 640, 3), 90, np.uint8)
+    img[100:120, 315:335] = (0, 0, 255)
+    tile, kept = ds.cut_tile(img, [("red", (315, 100, 335, 120))], (0, 0, 320), 320, 0.5, 3)
+    assert kept == []
+    assert tile[100:120, 315:320, 2].max() < 200  # the bright red stub was filled in
+
+
+@pytest.mark.parametrize(
+    "boxes, w, h, expected",
+    [
+        ([], 320, 320, ""),
+        ([("red", (0, 0, 32, 64))], 320, 320, "0 0.050000 0.100000 0.100000 0.200000\n"),
+        ([("speed_90", (160, 160, 320, 320))], 320, 320, "8 0.750000 0.750000 0.500000 0.500000\n"),
+    ],
+)
+def test_yolo_lines(boxes, w, h, expected):
+    assert ds._yolo_lines(boxes, w, h) == expected
+
+
+def test_data_yaml_quotes_names(tmp_path):
+    ds.write_data_yaml(tmp_path / "data.yaml", tmp_path, "val")
+    text = (tmp_path / "data.yaml").read_text()
+    assert '"off"' in text
+    d = yaml.safe_load(text)
+    assert d["names"] == {i: c for i, c in enumerate(ALL_CLASSES)}
+    assert all(isinstance(v, str) for v in d["names"].values())  # `off` unquoted would be False
+    assert d["train"] == "images/train" and d["val"] == "images/val"
+
+
+def _read_labels(root: Path, split: str) -> dict[str, str]:
+    return {p.name: p.read_text() for p in sorted((root / "labels" / split).glob("*.txt"))}
+
+
+@pytest.fixture(scope="module")
+def small_builds(tmp_path_factory):
+    if not (DATA / "carla_od" / "images").is_dir():
+        pytest.skip(f"shared data packs not present under {DATA}")
+    cfg = ds.DatasetConfig(seed=5, negative_tiles=4, variants_per_frame=1)
+    a = tmp_path_factory.mktemp("a") / "ds"
+    b = tmp_path_factory.mktemp("b") / "ds"
+    sa = ds.build_dataset(a, cfg, limit_frames=16)
+    sb = ds.build_dataset(b, cfg, limit_frames=16)
+    return a, b, sa, sb
+
+
+@needs_data
+def test_build_is_deterministic(small_builds):
+    a, b, sa, sb = small_builds
+    for split in ("train", "val", "val_tiles"):
+        la, lb = _read_labels(a, split), _read_labels(b, split)
+        assert la and la == lb, split
+    assert sa["boxes"] == sb["boxes"]
+
+
+@needs_data
+def test_build_layout_and_split_hygiene(small_builds):
+    a, _, stats, _ = small_builds
+    for y in ("data.yaml", "data_full.yaml"):
+        d = yaml.safe_load((a / y).read_text())
+        assert list(d["names"].values()) == list(ALL_CLASSES)
+    train = list((a / "images" / "train").glob("*.jpg"))
+    val = list((a / "images" / "val").glob("*.jpg"))
+    assert train and val
+    assert not [p for p in train if p.name.startswith("Town02")]  # never train on Town02
+    assert all(p.name.startswith("Town02") for p in val)
+    assert stats["negative_images"].get("train", 0) >= 1  # negatives are kept
+    assert json.loads((a / "stats.json").read_text())["images"] == stats["images"]
+    for split in ("train", "val", "val_tiles"):
+        for text in _read_labels(a, split).values():
+            for line in text.splitlines():
+                c, *xywh = line.split()
+                assert 0 <= int(c) < len(ALL_CLASSES)
+                x, y, w, h = map(float, xywh)
+                assert 0 <= x - w / 2 + 1e-6 and x + w / 2 <= 1 + 1e-6 and 0 <= y - h / 2 + 1e-6 and y + h / 2 <= 1 + 1e-6
+                assert w > 0 and h > 0
+    assert stats["boxes"]["train"]["off"] == 0
+
+
+@needs_data
+def test_held_out_tracks_never_reach_training(small_builds):
+    _, _, stats, _ = small_builds
+    from tls_assist.training import compose
+
+    rows = compose.read_gtsrb_labels(DATA / "gtsrb_crops")
+    split = compose.split_gtsrb_tracks(rows, stats["config"]["gtsrb_val_fraction"], stats["config"]["seed"])
+    assert not (split["train"] & split["val"])
+    assert sorted(f"{c}/{t}" for c, t in split["val"]) == stats["gtsrb_val_tracks"]
+
+
+@needs_data
+def test_load_carla_frame_masks_ignored_boxes():
+    cdir = DATA / "carla_od"
+    from collections import Counter
+
+    st: Counter = Counter()
+    fr = ds.load_carla_frame(cdir / "images", cdir / "labels", "Town03_000060" if (cdir / "images" / "Town03_000060.jpg").exists()
+                             else sorted(p.stem for p in (cdir / "images").glob("Town03*.jpg"))[0], st)
+    assert fr.town == "Town03" and fr.image.shape == (380, 640, 3)
+    assert all(c in ("red", "yellow", "green") for c, _ in fr.boxes)
+
+
+@needs_data
+@pytest.mark.parametrize("origin, has_speed_90", [("gtsrb", False), ("icon", True)])
+def test_val_variant_uses_one_sign_origin(small_builds, origin, has_speed_90):
+    a, _, _, _ = small_builds
+    out = ds.build_val_variant(a, origin, ds.DatasetConfig(seed=5))
+    assert out["images"] == 184  # every Town02 frame
+    assert (out["boxes"]["speed_90"] > 0) == has_speed_90  # GTSRB has no speed_90
+    assert all(p.name.startswith("Town02") for p in (a / "images" / f"val_{origin}").glob("*.jpg"))
+    assert yaml.safe_load((a / f"data_val_{origin}.yaml").read_text())["val"] == f"images/val_{origin}"

@@ -1,0 +1,277 @@
+"""Sign composites: paste sign icons and real GTSRB crops onto CARLA frames at plausible roadside places.
+
+Sources (see ``shared/data``):
+
+* ``icons/DE_*.png``: RGBA renders, 256 px high (DE_205 yield, DE_206 stop, DE_274_30/60/90). The label is the
+  bounding box of the opaque pixels.
+* ``gtsrb_crops/<class>/*.png`` with ``labels.csv``: real photos of stop, yield, speed_30, speed_60. The crop has
+  a ~10 % background border; the label is the sign ROI from ``labels.csv``, never the crop border. The crop is
+  pasted as a photo patch with feathered edges (its background border blends into the frame).
+
+Everything is deterministic from the ``numpy.random.Generator`` passed in. Pure numpy / OpenCV.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+ICON_FILES: dict[str, str] = {
+    "yield": "DE_205.png",
+    "stop": "DE_206.png",
+    "speed_30": "DE_274_30.png",
+    "speed_60": "DE_274_60.png",
+    "speed_90": "DE_274_90.png",
+}
+GTSRB_CLASSES: tuple[str, ...] = ("stop", "yield", "speed_30", "speed_60")
+
+#: Sign heights in pixels of the 640x380 frame.
+MIN_H = 8
+MAX_H = 80
+
+
+@dataclass(frozen=True)
+class SignSource:
+    """One pasteable sign: BGRA patch plus the sign's box inside the patch ``(x1, y1, x2, y2)``."""
+
+    cls: str
+    patch: np.ndarray  # uint8 HxWx4 (alpha 255 = opaque)
+    roi: tuple[int, int, int, int]
+    origin: str  # "icon" or "gtsrb"
+    track: str = ""
+
+
+def gtsrb_track(file_name: str) -> str:
+    """Track id (one physical sign) of a GTSRB file: the first 5 digits of the file name."""
+    return Path(file_name).name[:5]
+
+
+def load_icons(icons_dir: str | Path) -> list[SignSource]:
+    out = []
+    for cls, name in ICON_FILES.items():
+        im = cv2.imread(str(Path(icons_dir) / name), cv2.IMREAD_UNCHANGED)
+        if im is None or im.ndim != 3 or im.shape[2] != 4:
+            raise FileNotFoundError(f"icon {name} missing or not RGBA under {icons_dir}")
+        ys, xs = np.nonzero(im[..., 3] > 127)
+        out.append(SignSource(cls, im, (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1), "icon"))
+    return out
+
+
+def read_gtsrb_labels(gtsrb_dir: str | Path) -> list[dict]:
+    with open(Path(gtsrb_dir) / "labels.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        r["track"] = gtsrb_track(r["file"])
+    return rows
+
+
+def split_gtsrb_tracks(rows: Sequence[dict], val_fraction: float = 0.2, seed: int = 0) -> dict[str, set]:
+    """Deterministic per-class hold-out of whole tracks: returns ``{"train": {(cls, track)}, "val": {...}}``."""
+    rng = np.random.default_rng(seed)
+    out: dict[str, set] = {"train": set(), "val": set()}
+    for cls in sorted({r["cls"] for r in rows}):
+        tracks = sorted({r["track"] for r in rows if r["cls"] == cls})
+        n_val = max(1, int(round(val_fraction * len(tracks))))
+        perm = rng.permutation(len(tracks))
+        val = {tracks[i] for i in perm[:n_val]}
+        for t in tracks:
+            out["val" if t in val else "train"].add((cls, t))
+    return out
+
+
+def load_gtsrb(gtsrb_dir: str | Path, keys: set | None = None) -> list[SignSource]:
+    """GTSRB crops as BGRA patches (feathered alpha) with their ROI; ``keys`` filters ``(cls, track)``."""
+    out = []
+    for r in read_gtsrb_labels(gtsrb_dir):
+        if keys is not None and (r["cls"], r["track"]) not in keys:
+            continue
+        im = cv2.imread(str(Path(gtsrb_dir) / r["file"]), cv2.IMREAD_COLOR)
+        if im is None:
+            continue
+        h, w = im.shape[:2]
+        roi = (int(r["roi_x1"]), int(r["roi_y1"]), min(w, int(r["roi_x2"]) + 1), min(h, int(r["roi_y2"]) + 1))
+        alpha = _feather_alpha(h, w, roi)
+        out.append(SignSource(r["cls"], np.dstack([im, alpha]), roi, "gtsrb", r["track"]))
+    return out
+
+
+def _feather_alpha(h: int, w: int, roi: Sequence[int]) -> np.ndarray:
+    """Opaque over the ROI, fading out towards the crop border (so the photo border blends in)."""
+    x1, y1, x2, y2 = roi
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    dx = np.maximum(np.maximum(x1 - xx, xx - (x2 - 1)), 0) / max(1.0, x1, w - x2)
+    dy = np.maximum(np.maximum(y1 - yy, yy - (y2 - 1)), 0) / max(1.0, y1, h - y2)
+    a = np.clip(1.0 - 1.6 * np.maximum(dx, dy), 0, 1)
+    return (a * 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class Placed:
+    cls: str
+    box: tuple[float, float, float, float]  # x1 y1 x2 y2 in frame pixels
+    origin: str
+
+
+def sample_height(rng: np.random.Generator, lo: int = MIN_H, hi: int = MAX_H) -> float:
+    """Log-uniform sign height: many small (distant) signs, some large."""
+    return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+
+
+def sample_place(rng: np.random.Generator, frame_w: int, frame_h: int, sign_h: float,
+                 horizon: float | None = None) -> tuple[float, float]:
+    """Centre (x, y) of a sign: ~75 % right roadside, the rest left; bottom edge at or a bit above the horizon
+    for far (small) signs, higher above it for near (large) ones."""
+    horizon = frame_h * 0.5 if horizon is None else horizon
+    near = (sign_h - MIN_H) / (MAX_H - MIN_H)  # 0 far .. 1 near
+    if rng.random() < 0.75:
+        x = rng.uniform(0.52 + 0.1 * (1 - near), 0.98) * frame_w
+    else:
+        x = rng.uniform(0.02, 0.45 - 0.1 * (1 - near)) * frame_w
+    lift = sign_h * rng.uniform(0.3, 1.6) + near * rng.uniform(0, 0.12) * frame_h
+    y_bottom = horizon + rng.uniform(-0.04, 0.06) * frame_h + sign_h * 0.4 - lift
+    y = y_bottom - sign_h / 2
+    return float(x), float(y)
+
+
+def _jitter_patch(src: SignSource, target_h: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Scale (sign ROI to ``target_h`` px), squeeze, rotate, blur and colour-jitter a patch.
+    Returns (BGRA patch, 4 corner points of the sign ROI in the patch)."""
+    patch = src.patch
+    x1, y1, x2, y2 = src.roi
+    s = target_h / float(y2 - y1)
+    sx = s * rng.uniform(0.8, 1.05)  # yaw of the sign relative to the camera
+    ang = rng.uniform(-7, 7)
+    h, w = patch.shape[:2]
+    c = np.array([w / 2, h / 2])
+    M = cv2.getRotationMatrix2D((float(c[0]), float(c[1])), ang, 1.0)
+    M = np.diag([sx, s]) @ M  # scale after rotation
+    corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], np.float32)
+    pts = corners @ M[:, :2].T + M[:, 2]
+    off = pts.min(axis=0)
+    M[:, 2] -= off
+    size = np.ceil(pts.max(axis=0) - off).astype(int) + 1
+    # Anti-alias: downscale with INTER_AREA first when shrinking a lot.
+    if s < 0.5:
+        pre = max(1, int(round(1 / (2 * s))))
+        small = cv2.resize(patch, (max(1, w // pre), max(1, h // pre)), interpolation=cv2.INTER_AREA)
+        Mp = M.copy()
+        Mp[:, :2] = M[:, :2] * pre
+        warped = cv2.warpAffine(small, Mp, (int(size[0]), int(size[1])), flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0, 0))
+    else:
+        warped = cv2.warpAffine(patch, M, (int(size[0]), int(size[1])), flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0, 0))
+    roi_pts = np.array([[x1, y1], [x2, y1], [x2, y2], [x1, y2]], np.float32) @ M[:, :2].T + M[:, 2]
+    bgr = warped[..., :3].astype(np.float32)
+    # Brightness / contrast / per-channel colour jitter.
+    if src.origin == "gtsrb":  # real photos are often dark already: mostly brighten, stretch contrast
+        bgr = (bgr - bgr.mean()) * rng.uniform(1.0, 1.5) + bgr.mean() + rng.uniform(-10, 45)
+    else:
+        bgr = (bgr - 128) * rng.uniform(0.7, 1.2) + 128 + rng.uniform(-40, 30)
+    bgr *= rng.uniform(0.88, 1.12, size=3)
+    if src.origin == "icon":  # flat renders: add some texture noise
+        bgr += rng.normal(0, rng.uniform(2, 8), size=bgr.shape)
+    bgr = np.clip(bgr, 0, 255).astype(np.uint8)
+    sigma = rng.uniform(0, 0.6) + (0.4 if target_h > 30 and rng.random() < 0.3 else 0)
+    if sigma > 0.15:
+        bgr = cv2.GaussianBlur(bgr, (0, 0), sigma)
+    return np.dstack([bgr, warped[..., 3]]), roi_pts
+
+
+def paste(frame_bgr: np.ndarray, src: SignSource, center: tuple[float, float], target_h: float,
+          rng: np.random.Generator, occlude_p: float = 0.12, pole: bool = True) -> Placed | None:
+    """Paste ``src`` into ``frame_bgr`` (in place) centred at ``center`` with sign height ``target_h``.
+    Returns the label (sign box clipped to the frame) or ``None`` if too little of it is visible."""
+    H, W = frame_bgr.shape[:2]
+    patch, roi_pts = _jitter_patch(src, target_h, rng)
+    ph, pw = patch.shape[:2]
+    rc = roi_pts.mean(axis=0)
+    ox = int(round(center[0] - rc[0]))
+    oy = int(round(center[1] - rc[1]))
+    bx1, by1 = roi_pts.min(axis=0) + (ox, oy)
+    bx2, by2 = roi_pts.max(axis=0) + (ox, oy)
+    # Pole: a thin grey post from the sign's bottom downwards (drawn first, the sign covers its top).
+    if pole and rng.random() < 0.7:
+        pw_px = max(1, int(round((bx2 - bx1) * rng.uniform(0.05, 0.1))))
+        px = int(round((bx1 + bx2) / 2))
+        length = (by2 - by1) * rng.uniform(1.0, 3.0)
+        g = int(rng.uniform(70, 170))
+        cv2.rectangle(frame_bgr, (px - pw_px // 2, int(by2) - 1), (px - pw_px // 2 + pw_px - 1, int(by2 + length)),
+                      (g, g, g), -1)
+    x0, y0 = max(0, ox), max(0, oy)
+    x1e, y1e = min(W, ox + pw), min(H, oy + ph)
+    if x1e <= x0 or y1e <= y0:
+        return None
+    sub = patch[y0 - oy:y1e - oy, x0 - ox:x1e - ox]
+    a = sub[..., 3:4].astype(np.float32) / 255.0
+    dst = frame_bgr[y0:y1e, x0:x1e].astype(np.float32)
+    frame_bgr[y0:y1e, x0:x1e] = (sub[..., :3] * a + dst * (1 - a)).astype(np.uint8)
+    # Optional partial occlusion by a background-coloured block (foliage / post / vehicle edge).
+    if rng.random() < occlude_p:
+        bw, bh = bx2 - bx1, by2 - by1
+        side = rng.integers(4)
+        frac = rng.uniform(0.15, 0.35)
+        if side == 0:
+            ob = (bx1, by1, bx1 + frac * bw, by2)
+        elif side == 1:
+            ob = (bx2 - frac * bw, by1, bx2, by2)
+        elif side == 2:
+            ob = (bx1, by2 - frac * bh, bx2, by2)
+        else:
+            ob = (bx1, by1, bx2, by1 + frac * bh)
+        col = tuple(int(v) for v in rng.integers(20, 140, size=3))
+        cv2.rectangle(frame_bgr, (int(ob[0]), int(ob[1])), (int(math.ceil(ob[2])), int(math.ceil(ob[3]))), col, -1)
+    cx1, cy1, cx2, cy2 = max(0.0, bx1), max(0.0, by1), min(float(W), bx2), min(float(H), by2)
+    full = (bx2 - bx1) * (by2 - by1)
+    if cx2 <= cx1 or cy2 <= cy1 or (cx2 - cx1) * (cy2 - cy1) < 0.6 * full:
+        return None
+    return Placed(src.cls, (float(cx1), float(cy1), float(cx2), float(cy2)), src.origin)
+
+
+def _overlaps(box: Sequence[float], others: Sequence[Sequence[float]], margin: float = 2.0) -> bool:
+    for o in others:
+        if box[0] < o[2] + margin and o[0] < box[2] + margin and box[1] < o[3] + margin and o[1] < box[3] + margin:
+            return True
+    return False
+
+
+def compose_frame(frame_bgr: np.ndarray, sources: Sequence[SignSource], rng: np.random.Generator, n_signs: int,
+                  avoid: Sequence[Sequence[float]] = (), icon_p: float = 0.4) -> tuple[np.ndarray, list[Placed]]:
+    """Paste ``n_signs`` signs into a copy of the frame, avoiding the ``avoid`` boxes (existing objects).
+    ``icon_p`` is the share of icon sources where both kinds exist for a class."""
+    out = frame_bgr.copy()
+    H, W = out.shape[:2]
+    by_cls: dict[str, dict[str, list[SignSource]]] = {}
+    for s in sources:
+        by_cls.setdefault(s.cls, {}).setdefault(s.origin, []).append(s)
+    classes = sorted(by_cls)
+    placed: list[Placed] = []
+    taken = [tuple(b) for b in avoid]
+    for _ in range(n_signs):
+        for _attempt in range(6):
+            cls = classes[int(rng.integers(len(classes)))]
+            kinds = by_cls[cls]
+            if "icon" in kinds and "gtsrb" in kinds:
+                kind = "icon" if rng.random() < icon_p else "gtsrb"
+            else:
+                kind = next(iter(kinds))
+            pool = kinds[kind]
+            src = pool[int(rng.integers(len(pool)))]
+            h = sample_height(rng)
+            cx, cy = sample_place(rng, W, H, h)
+            est_w = h * (src.roi[2] - src.roi[0]) / (src.roi[3] - src.roi[1])
+            est = (cx - est_w / 2 - 2, cy - h / 2 - 2, cx + est_w / 2 + 2, cy + h / 2 + 2 + 2 * h)
+            if _overlaps(est, taken):
+                continue
+            p = paste(out, src, (cx, cy), h, rng)
+            if p is not None:
+                placed.append(p)
+                taken.append(est)
+            break
+    return out, placed

@@ -1,0 +1,348 @@
+"""Deterministic builder of the fused 9-class YOLO dataset (lights from CARLA frames, signs from composites).
+
+Layout written under ``out_dir`` (standard Ultralytics YOLO dataset)::
+
+    images/train/*.jpg   labels/train/*.txt    320x320 tiles (native scale and 1.5-2x upscaled), Town01/03/04
+    images/val_tiles/    labels/val_tiles/     320x320 tiles from Town02 (validation during training)
+    images/val/          labels/val/           full 640x380 Town02 frames (final held-out evaluation)
+    data.yaml            train + val_tiles (class names quoted: ``off`` unquoted is a YAML boolean)
+    data_full.yaml       train + val (full frames)
+    stats.json           counts per split / class / light state / ignored boxes
+
+Rules
+* Validation = every CARLA Town02 frame (never used for training); GTSRB signs of held-out *tracks*
+  (first 5 digits of the file name; ~20 % of the tracks of each class) are pasted only into validation frames.
+  Icons are used in both (there is only one icon per class; speed_90 comes only from its icon).
+* CARLA ``traffic_light`` boxes get a state from :mod:`tls_assist.training.lamp_state`; boxes without a
+  readable lit lamp are *masked out* of the image (neither positive nor negative). CARLA's own generic
+  ``traffic_sign`` boxes carry no type, so they are masked as well. Vehicles etc. stay as background.
+* Frames without lights or signs are kept as negatives.
+
+Everything is seeded; the same seed and inputs give byte-identical label files. Pure numpy / OpenCV / yaml.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from tls_assist.training import compose, lamp_state
+from tls_assist.types import ALL_CLASSES
+
+CLASS_ID = {c: i for i, c in enumerate(ALL_CLASSES)}
+CARLA_TRAFFIC_LIGHT = 3
+CARLA_TRAFFIC_SIGN = 4
+VAL_TOWNS = ("Town02",)
+
+
+def default_data_root() -> str:
+    """``$TLS_ASSIST_DATA`` if set, else ``shared/data`` beside the checkout (the developer data packs)."""
+    return os.environ.get("TLS_ASSIST_DATA") or str(Path(__file__).resolve().parents[3] / "shared" / "data")
+
+
+@dataclass
+class DatasetConfig:
+    data_root: str = field(default_factory=default_data_root)
+    seed: int = 0
+    tile: int = 320
+    variants_per_frame: int = 2  # composites per training frame
+    tiles_per_variant: int = 1  # object-centred tiles per composite
+    upscale_p: float = 0.5  # share of object tiles cut at 1.5-2x
+    upscale_range: tuple = (1.5, 2.0)
+    negative_tiles: int = 200  # random tiles (any content) from training frames, extra
+    light_centre_p: float = 0.6  # an object tile centres on a light (if the frame has one) with this chance
+    rare_state_variants: dict = field(default_factory=lambda: {"yellow": 6, "green": 3})  # oversample frames
+    val_tiles_per_frame: int = 1
+    signs_per_frame: tuple = (0, 1, 1, 2, 2, 3)  # drawn uniformly
+    gtsrb_val_fraction: float = 0.2
+    min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
+    min_box_px: float = 3.0
+    jpeg_quality: int = 92
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Frame:
+    stem: str
+    town: str
+    image: np.ndarray  # BGR, ignored objects masked
+    boxes: list = field(default_factory=list)  # [(cls_name, (x1, y1, x2, y2))]
+
+
+def read_yolo_labels(path: Path) -> list[tuple[int, list[float]]]:
+    rows = []
+    if path.exists():
+        for line in path.read_text().splitlines():
+            parts = line.split()
+            if len(parts) == 5:
+                rows.append((int(parts[0]), [float(v) for v in parts[1:]]))
+    return rows
+
+
+def load_carla_frame(images_dir: Path, labels_dir: Path, stem: str, stats: Counter | None = None) -> Frame:
+    """Read one CARLA frame, derive light states, mask ignored lights and untyped signs."""
+    im = cv2.imread(str(images_dir / f"{stem}.jpg"), cv2.IMREAD_COLOR)
+    if im is None:
+        raise FileNotFoundError(images_dir / f"{stem}.jpg")
+    H, W = im.shape[:2]
+    boxes, ignore = [], []
+    for cls, row in read_yolo_labels(labels_dir / f"{stem}.txt"):
+        if cls not in (CARLA_TRAFFIC_LIGHT, CARLA_TRAFFIC_SIGN):
+            continue
+        b = lamp_state.yolo_to_xyxy(row, W, H)
+        if b[2] <= b[0] or b[3] <= b[1]:
+            continue
+        if cls == CARLA_TRAFFIC_SIGN:
+            ignore.append(b)
+            if stats is not None:
+                stats["carla_sign_masked"] += 1
+            continue
+        st = lamp_state.classify_box(im, b).state
+        if stats is not None:
+            stats[f"light_{st}"] += 1
+        if st is None:
+            ignore.append(b)
+        else:
+            boxes.append((st, tuple(float(v) for v in b)))
+    img = lamp_state.mask_boxes(im, ignore) if ignore else im
+    return Frame(stem, stem.split("_")[0], img, boxes)
+
+
+def list_carla(data_root: str | Path) -> list[str]:
+    return sorted(p.stem for p in (Path(data_root) / "carla_od" / "images").glob("*.jpg"))
+
+
+def cut_tile(image: np.ndarray, boxes: Sequence, window: Sequence[float], tile: int, min_visible: float,
+             min_box_px: float) -> tuple[np.ndarray, list]:
+    """Crop ``window`` (x, y, size) from ``image``, resize to ``tile`` px, return tile and boxes in tile pixels.
+    Boxes mostly cut away by the window edge are masked in the tile."""
+    x0, y0, size = window
+    s = tile / size
+    M = np.array([[s, 0, -x0 * s], [0, s, -y0 * s]], np.float32)
+    interp = cv2.INTER_LINEAR if s > 1 else cv2.INTER_AREA
+    out = cv2.warpAffine(image, M, (tile, tile), flags=interp, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=(114, 114, 114))
+    kept, masked = [], []
+    for cls, (x1, y1, x2, y2) in boxes:
+        tx1, ty1, tx2, ty2 = (x1 - x0) * s, (y1 - y0) * s, (x2 - x0) * s, (y2 - y0) * s
+        cx1, cy1, cx2, cy2 = max(0, tx1), max(0, ty1), min(tile, tx2), min(tile, ty2)
+        if cx2 <= cx1 or cy2 <= cy1:
+            continue
+        vis = (cx2 - cx1) * (cy2 - cy1) / max(1e-6, (tx2 - tx1) * (ty2 - ty1))
+        if vis >= min_visible and (cy2 - cy1) >= min_box_px and (cx2 - cx1) >= 1.5:
+            kept.append((cls, (cx1, cy1, cx2, cy2)))
+        else:
+            masked.append((int(cx1), int(cy1), int(math.ceil(cx2)), int(math.ceil(cy2))))
+    if masked:
+        out = lamp_state.mask_boxes(out, masked, pad=1)
+    return out, kept
+
+
+def _object_window(rng: np.random.Generator, box: Sequence[float], W: int, H: int, size: float) -> tuple:
+    x1, y1, x2, y2 = box
+    # place the object at a random position inside the window (10-90 %), then clip the window into the frame
+    fx, fy = rng.uniform(0.1, 0.9), rng.uniform(0.1, 0.9)
+    ox = (x1 + x2) / 2 - fx * size
+    oy = (y1 + y2) / 2 - fy * size
+    ox = float(np.clip(ox, 0, max(0, W - size)))
+    oy = float(np.clip(oy, 0, max(0, H - size)))
+    return ox, oy, size
+
+
+def _random_window(rng: np.random.Generator, W: int, H: int, size: float) -> tuple:
+    return float(rng.uniform(0, max(0, W - size))), float(rng.uniform(0, max(0, H - size))), size
+
+
+def _yolo_lines(boxes: Sequence, w: int, h: int) -> str:
+    lines = []
+    for cls, (x1, y1, x2, y2) in boxes:
+        lines.append(f"{CLASS_ID[cls]} {(x1 + x2) / 2 / w:.6f} {(y1 + y2) / 2 / h:.6f} "
+                     f"{(x2 - x1) / w:.6f} {(y2 - y1) / h:.6f}")
+    return "\n".join(lines) + ("\n" if lines else "")
+
+
+def write_data_yaml(path: Path, root: Path, val: str) -> None:
+    names = "\n".join(f'  {i}: "{c}"' for i, c in enumerate(ALL_CLASSES))
+    path.write_text(f'path: "{root.resolve()}"\ntrain: images/train\nval: images/{val}\nnames:\n{names}\n')
+
+
+def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_frames: int | None = None) -> dict:
+    """Build the dataset into ``out_dir`` (replaced if present) and return its stats."""
+    cfg = cfg or DatasetConfig()
+    out = Path(out_dir)
+    tmp = out.with_name(out.name + ".partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    for split in ("train", "val_tiles", "val"):
+        (tmp / "images" / split).mkdir(parents=True)
+        (tmp / "labels" / split).mkdir(parents=True)
+    root = Path(cfg.data_root)
+    cdir = root / "carla_od"
+    rng = np.random.default_rng(cfg.seed)
+    light_stats: Counter = Counter()
+    light_stats_by_split = {"train": Counter(), "val": Counter()}
+    box_counts = {s: Counter() for s in ("train", "val_tiles", "val")}
+    img_counts = Counter()
+    neg_counts = Counter()
+    origin_counts = {s: Counter() for s in ("train", "val_tiles", "val")}
+
+    rows = compose.read_gtsrb_labels(root / "gtsrb_crops")
+    tracks = compose.split_gtsrb_tracks(rows, cfg.gtsrb_val_fraction, cfg.seed)
+    icons = compose.load_icons(root / "icons")
+    sources = {
+        "train": icons + compose.load_gtsrb(root / "gtsrb_crops", tracks["train"]),
+        "val": icons + compose.load_gtsrb(root / "gtsrb_crops", tracks["val"]),
+    }
+
+    stems = list_carla(root)
+    if limit_frames:
+        stems = stems[:limit_frames] + [s for s in stems if s.startswith(VAL_TOWNS)][: max(1, limit_frames // 4)]
+        stems = sorted(set(stems))
+
+    def save(split: str, name: str, img: np.ndarray, boxes: Sequence, origins: dict | None = None) -> None:
+        cv2.imwrite(str(tmp / "images" / split / f"{name}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
+        h, w = img.shape[:2]
+        (tmp / "labels" / split / f"{name}.txt").write_text(_yolo_lines(boxes, w, h))
+        img_counts[split] += 1
+        if not boxes:
+            neg_counts[split] += 1
+        for c, _ in boxes:
+            box_counts[split][c] += 1
+
+    def pick_scale() -> float:
+        return float(rng.uniform(*cfg.upscale_range)) if rng.random() < cfg.upscale_p else 1.0
+
+    for stem in stems:
+        fstats: Counter = Counter()
+        fr = load_carla_frame(cdir / "images", cdir / "labels", stem, fstats)
+        light_stats.update(fstats)
+        is_val = fr.town in VAL_TOWNS
+        light_stats_by_split["val" if is_val else "train"].update(fstats)
+        H, W = fr.image.shape[:2]
+        avoid = [b for _, b in fr.boxes]
+        if is_val:
+            n = int(rng.choice(cfg.signs_per_frame))
+            img, placed = compose.compose_frame(fr.image, sources["val"], rng, n, avoid)
+            boxes = fr.boxes + [(p.cls, p.box) for p in placed]
+            for p in placed:
+                origin_counts["val"][p.origin] += 1
+            save("val", stem, img, boxes)
+            for k in range(cfg.val_tiles_per_frame):
+                size = cfg.tile / pick_scale()
+                win = (_object_window(rng, boxes[int(rng.integers(len(boxes)))][1], W, H, size) if boxes
+                       else _random_window(rng, W, H, size))
+                t, tb = cut_tile(img, boxes, win, cfg.tile, cfg.min_visible, cfg.min_box_px)
+                save("val_tiles", f"{stem}_t{k}", t, tb)
+            continue
+        states = {c for c, _ in fr.boxes}
+        n_var = max([cfg.variants_per_frame] + [cfg.rare_state_variants.get(c, 0) for c in states])
+        for v in range(n_var):
+            n = int(rng.choice(cfg.signs_per_frame))
+            img, placed = compose.compose_frame(fr.image, sources["train"], rng, n, avoid)
+            boxes = fr.boxes + [(p.cls, p.box) for p in placed]
+            for p in placed:
+                origin_counts["train"][p.origin] += 1
+            for k in range(cfg.tiles_per_variant):
+                size = cfg.tile / pick_scale()
+                pool = fr.boxes if (fr.boxes and rng.random() < cfg.light_centre_p) else boxes
+                win = (_object_window(rng, pool[int(rng.integers(len(pool)))][1], W, H, size) if pool
+                       else _random_window(rng, W, H, size))
+                t, tb = cut_tile(img, boxes, win, cfg.tile, cfg.min_visible, cfg.min_box_px)
+                save("train", f"{stem}_v{v}_t{k}", t, tb)
+    # extra random (mostly negative) tiles from training frames, native scale, no composites
+    train_stems = [s for s in stems if not s.startswith(VAL_TOWNS)]
+    for i in range(cfg.negative_tiles if train_stems else 0):
+        stem = train_stems[int(rng.integers(len(train_stems)))]
+        fr = load_carla_frame(cdir / "images", cdir / "labels", stem)
+        H, W = fr.image.shape[:2]
+        t, tb = cut_tile(fr.image, fr.boxes, _random_window(rng, W, H, cfg.tile), cfg.tile, cfg.min_visible,
+                         cfg.min_box_px)
+        save("train", f"{stem}_neg{i}", t, tb)
+
+    stats = {
+        "config": cfg.to_json(),
+        "images": dict(img_counts),
+        "negative_images": dict(neg_counts),
+        "boxes": {s: {c: box_counts[s].get(c, 0) for c in ALL_CLASSES} for s in box_counts},
+        "light_states_all_frames": {k: light_stats.get(k, 0) for k in
+                                    ("light_red", "light_yellow", "light_green", "light_off", "light_None")},
+        "light_states_by_split": {s: dict(c) for s, c in light_stats_by_split.items()},
+        "carla_signs_masked": light_stats.get("carla_sign_masked", 0),
+        "sign_origins": {s: dict(c) for s, c in origin_counts.items() if c},
+        "gtsrb_tracks": {s: len(v) for s, v in tracks.items()},
+        "gtsrb_val_tracks": sorted(f"{c}/{t}" for c, t in tracks["val"]),
+    }
+    (tmp / "stats.json").write_text(json.dumps(stats, indent=2))
+    write_data_yaml(tmp / "data.yaml", out, "val_tiles")
+    write_data_yaml(tmp / "data_full.yaml", out, "val")
+    if out.exists():
+        shutil.rmtree(out)
+    tmp.rename(out)
+    return stats
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description="build the tls-assist YOLO dataset")
+    ap.add_argument("out_dir")
+    ap.add_argument("--data-root", default=DatasetConfig.data_root)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    stats = build_dataset(a.out_dir, DatasetConfig(data_root=a.data_root, seed=a.seed))
+    print(json.dumps({k: stats[k] for k in ("images", "boxes", "light_states_all_frames")}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
+
+def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None = None) -> dict:
+    """Extra held-out set inside an existing dataset: all Town02 frames (their derived light labels) with
+    signs only from ``origin`` ("gtsrb" = held-out GTSRB tracks, "icon" = icons). Written as
+    ``images/val_<origin>``, ``labels/val_<origin>`` and ``data_val_<origin>.yaml``; seeded separately
+    (seed + 1000) so the main dataset is unchanged."""
+    cfg = cfg or DatasetConfig()
+    ds_dir = Path(ds_dir)
+    root = Path(cfg.data_root)
+    cdir = root / "carla_od"
+    split = f"val_{origin}"
+    for sub in ("images", "labels"):
+        d = ds_dir / sub / split
+        if d.exists():
+            shutil.rmtree(d)
+        d.mkdir(parents=True)
+    rng = np.random.default_rng(cfg.seed + 1000)
+    rows = compose.read_gtsrb_labels(root / "gtsrb_crops")
+    tracks = compose.split_gtsrb_tracks(rows, cfg.gtsrb_val_fraction, cfg.seed)
+    if origin == "gtsrb":
+        sources = compose.load_gtsrb(root / "gtsrb_crops", tracks["val"])
+    elif origin == "icon":
+        sources = compose.load_icons(root / "icons")
+    else:
+        raise ValueError(f"unknown origin {origin!r}")
+    counts: Counter = Counter()
+    n_img = 0
+    for stem in [s for s in list_carla(root) if s.startswith(VAL_TOWNS)]:
+        fr = load_carla_frame(cdir / "images", cdir / "labels", stem)
+        n = int(rng.choice(cfg.signs_per_frame))
+        img, placed = compose.compose_frame(fr.image, sources, rng, n, [b for _, b in fr.boxes])
+        boxes = fr.boxes + [(p.cls, p.box) for p in placed]
+        cv2.imwrite(str(ds_dir / "images" / split / f"{stem}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
+        (ds_dir / "labels" / split / f"{stem}.txt").write_text(_yolo_lines(boxes, img.shape[1], img.shape[0]))
+        n_img += 1
+        counts.update(c for c, _ in boxes)
+    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
+    return {"split": split, "images": n_img, "boxes": {c: counts.get(c, 0) for c in ALL_CLASSES}}

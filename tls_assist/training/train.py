@@ -1,0 +1,299 @@
+"""Train, export and evaluate the fused 9-class traffic-light / traffic-sign detector (YOLO11, Ultralytics).
+
+Usage (the training venv needs torch, ultralytics, onnx, onnxslim, onnxruntime)::
+
+    tls-assist train --preset cpu --run-dir runs/tls_cpu
+
+Re-running the same command resumes from ``<run-dir>/train/weights/last.pt`` if that run is unfinished; a
+finished run goes straight to export / evaluation. Everything runs offline: the environment variables below are
+set before Ultralytics is imported, fonts are copied into a config dir inside the run folder, settings sync is
+off. Ultralytics (AGPL-3.0) is imported only inside functions, so the rest of ``tls_assist.training`` needs only
+numpy / OpenCV / yaml.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from tls_assist.training.dataset import DatasetConfig, build_dataset
+from tls_assist.types import ALL_CLASSES
+
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+DEFAULT_ONNX = MODELS_DIR / "tls_detector.onnx"
+DEFAULT_RECIPE = MODELS_DIR / "recipe.json"
+
+#: Named recipes. ``train`` is passed to ``YOLO.train``; ``dataset`` overrides :class:`DatasetConfig`.
+PRESETS: dict[str, dict[str, Any]] = {
+    "cpu": {
+        "model": "yolo11n.yaml",
+        "threads": 2,
+        "dataset": {"tile": 320},
+        "train": dict(imgsz=320, epochs=40, time=0.95, batch=16, workers=1, cache="ram", device="cpu",
+                      optimizer="AdamW", lr0=0.002, cos_lr=False, warmup_epochs=1, patience=100,
+                      mosaic=0.5, close_mosaic=3, scale=0.3, translate=0.1, degrees=0.0, fliplr=0.0,
+                      hsv_h=0.0, hsv_s=0.5, hsv_v=0.3, mixup=0.0, erasing=0.0, plots=True, amp=False),
+        "eval_imgsz": 640,  # full 640x380 frames at native scale (the tiles were native or upscaled)
+    },
+    "gpu": {
+        "model": "yolo11s.yaml",
+        "threads": 8,
+        "dataset": {"tile": 640, "variants_per_frame": 6, "tiles_per_variant": 2, "negative_tiles": 800},
+        "train": dict(imgsz=640, epochs=200, batch=32, workers=8, cache="ram", device=0,
+                      optimizer="AdamW", lr0=0.002, cos_lr=True, warmup_epochs=3, patience=50,
+                      mosaic=0.7, close_mosaic=15, scale=0.3, translate=0.1, degrees=0.0, fliplr=0.0,
+                      hsv_h=0.0, hsv_s=0.5, hsv_v=0.3, mixup=0.0, erasing=0.0, plots=True, amp=False),
+        "eval_imgsz": 640,
+    },
+}
+
+
+def setup_offline(run_dir: Path) -> Path:
+    """Environment for a fully offline Ultralytics run; returns the config dir. Call before importing it."""
+    cfg_dir = run_dir / "yolo_config"
+    cfg_dir.mkdir(parents=True, exist_ok=True)
+    os.environ["YOLO_OFFLINE"] = "1"
+    os.environ["YOLO_AUTOINSTALL"] = "0"
+    os.environ["YOLO_CONFIG_DIR"] = str(cfg_dir)
+    os.environ["OPENVINO_TELEMETRY_OPTOUT"] = "1"
+    os.environ.setdefault("WANDB_DISABLED", "true")
+    os.environ.setdefault("COMET_MODE", "disabled")
+    try:
+        import matplotlib
+
+        ttf = Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf"
+        for name in ("Arial.ttf", "Arial.Unicode.ttf"):
+            if ttf.exists() and not (cfg_dir / name).exists():
+                shutil.copy(ttf, cfg_dir / name)
+    except ImportError:
+        pass
+    return cfg_dir
+
+
+def _import_ultralytics(threads: int):
+    from ultralytics import YOLO, settings
+    import ultralytics.utils.torch_utils as tu
+    import torch
+
+    settings.update({"sync": False, "weights_dir": str(Path(os.environ["YOLO_CONFIG_DIR"]) / "weights")})
+    tu.NUM_THREADS = threads
+    torch.set_num_threads(threads)
+    return YOLO
+
+
+def _finished(last_pt: Path) -> bool:
+    import torch
+
+    ck = torch.load(last_pt, map_location="cpu", weights_only=False)
+    return ck.get("optimizer") is None
+
+
+def train(preset: str, run_dir: Path, seed: int, overrides: dict | None = None, threads: int | None = None,
+          data_root: str | None = None) -> Path:
+    """Build the dataset if missing, train (or resume) and return the path of best.pt."""
+    p = PRESETS[preset]
+    run_dir.mkdir(parents=True, exist_ok=True)
+    setup_offline(run_dir)
+    ds_dir = run_dir / "dataset"
+    if not (ds_dir / "stats.json").exists():
+        t0 = time.time()
+        cfg = DatasetConfig(seed=seed, **p["dataset"], **({"data_root": data_root} if data_root else {}))
+        build_dataset(ds_dir, cfg)
+        print(f"dataset built in {time.time() - t0:.0f}s -> {ds_dir}", flush=True)
+    YOLO = _import_ultralytics(threads or p["threads"])
+    wdir = run_dir / "train" / "weights"
+    last = wdir / "last.pt"
+    if last.exists():
+        if _finished(last):
+            print(f"training already finished: {wdir / 'best.pt'}", flush=True)
+            return wdir / "best.pt"
+        # On resume Ultralytics accepts only a few overrides (time, batch, workers, ...). Note that `time` counts
+        # again from the resume, so pass the remaining budget with --time.
+        allowed = {k: v for k, v in (overrides or {}).items() if k in ("time", "batch", "workers")}
+        print(f"resuming from {last} {allowed}", flush=True)
+        YOLO(str(last)).train(resume=True, **allowed)
+        return wdir / "best.pt"
+    args = dict(p["train"])
+    args.update(overrides or {})
+    model = YOLO(p["model"])
+    model.train(data=str(ds_dir / "data.yaml"), project=str(run_dir), name="train", exist_ok=True, seed=seed,
+                deterministic=True, pretrained=False, verbose=True, **args)
+    return wdir / "best.pt"
+
+
+def export_onnx(best_pt: Path, out_onnx: Path, imgsz: int, threads: int = 2) -> Path:
+    YOLO = _import_ultralytics(threads)
+    f = YOLO(str(best_pt)).export(format="onnx", opset=17, dynamic=True, simplify=True, imgsz=imgsz,
+                                  device="cpu", half=False)
+    out_onnx.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy(f, out_onnx)
+    return out_onnx
+
+
+def _metrics_table(metrics) -> dict:
+    names = metrics.names
+    box = metrics.box
+    per = {}
+    for j, ci in enumerate(box.ap_class_index):
+        p, r, ap50, ap = box.class_result(j)
+        per[names[int(ci)]] = {"precision": round(float(p), 4), "recall": round(float(r), 4),
+                               "mAP50": round(float(ap50), 4), "mAP50-95": round(float(ap), 4)}
+    return {"all": {"precision": round(float(box.mp), 4), "recall": round(float(box.mr), 4),
+                    "mAP50": round(float(box.map50), 4), "mAP50-95": round(float(box.map), 4)},
+            "per_class": per}
+
+
+def _count_instances(label_dir: Path) -> dict:
+    c = {k: 0 for k in ALL_CLASSES}
+    n_img = 0
+    for f in label_dir.glob("*.txt"):
+        n_img += 1
+        for line in f.read_text().splitlines():
+            if line.strip():
+                c[ALL_CLASSES[int(line.split()[0])]] += 1
+    return {"images": n_img, "instances": c}
+
+
+def evaluate(weights: Path, run_dir: Path, imgsz: int, tile_imgsz: int, threads: int = 2) -> dict:
+    """Held-out metrics (Town02 frames + held-out-track sign composites) with Ultralytics' validator.
+    ``weights`` may be the .pt or the .onnx (then onnxruntime runs it through Ultralytics' AutoBackend)."""
+    YOLO = _import_ultralytics(threads)
+    ds = run_dir / "dataset"
+    out = {}
+    sets = [("val_full_frames", ds / "data_full.yaml", imgsz, "val"),
+            ("val_tiles", ds / "data.yaml", tile_imgsz, "val_tiles")]
+    for origin in ("gtsrb", "icon"):  # signs of one origin only (built by dataset.build_val_variant)
+        if (ds / f"data_val_{origin}.yaml").exists():
+            sets.append((f"val_full_frames_{origin}_signs", ds / f"data_val_{origin}.yaml", imgsz, f"val_{origin}"))
+    # the same full frames upscaled 1.6x (imgsz 1024): objects about as large as in a 1200x900 LMDrive frame
+    sets.append(("val_full_frames_at_1024", ds / "data_full.yaml", int(round(imgsz * 1.6 / 32)) * 32, "val"))
+    for key, data, sz, split in sets:
+        m = YOLO(str(weights), task="detect").val(data=str(data), imgsz=sz, batch=1, device="cpu", plots=False,
+                                                  project=str(run_dir), name=f"eval_{key}_{Path(weights).suffix[1:]}",
+                                                  exist_ok=True, verbose=False, conf=0.001, iou=0.7)
+        out[key] = {"imgsz": sz, **_count_instances(ds / "labels" / split), **_metrics_table(m)}
+    return out
+
+
+# --------------------------------------------------------------------------------------------------------------
+# onnxruntime check: the runtime's own detector (tls_assist.detection), compared with the torch model.
+
+def onnx_consistency(onnx_path: Path, best_pt: Path, images: Sequence[Path], size: int, threads: int = 2) -> dict:
+    """Compare the shipped runtime's detections (OnnxDetector) with the torch model's on a few frames."""
+    import cv2
+
+    from tls_assist.detection import OnnxDetector
+
+    YOLO = _import_ultralytics(threads)
+    detector = OnnxDetector(onnx_path, {name: 0.25 for name in ALL_CLASSES}, imgsz=size, nms_iou=0.7,
+                            threads=threads)
+    model = YOLO(str(best_pt))
+    rows, max_dev, n_match, n_total = [], 0.0, 0, 0
+    for p in images:
+        img = cv2.imread(str(p))
+        d_ort = [(ALL_CLASSES.index(d.cls), d.conf, list(d.box))
+                 for d in detector.detect(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))]
+        res = model.predict(img, imgsz=size, conf=0.25, iou=0.7, device="cpu", verbose=False)[0]
+        d_pt = [(int(c), float(s), [float(v) for v in b]) for c, s, b in
+                zip(res.boxes.cls.tolist(), res.boxes.conf.tolist(), res.boxes.xyxy.tolist())]
+        for c, s, b in d_pt:
+            n_total += 1
+            best = None
+            for c2, s2, b2 in d_ort:
+                if c2 == c:
+                    dev = max(abs(u - v) for u, v in zip(b, b2))
+                    best = dev if best is None else min(best, dev)
+            if best is not None and best < 2.0:
+                n_match += 1
+                max_dev = max(max_dev, best)
+        rows.append({"image": p.name, "torch": len(d_pt), "onnxruntime": len(d_ort)})
+    return {"names_metadata": str(dict(enumerate(detector.model_classes))), "frames": rows, "torch_dets": n_total,
+            "matched_by_onnxruntime": n_match, "max_box_dev_px": round(max_dev, 3)}
+
+
+def _versions() -> dict:
+    v = {"python": platform.python_version(), "platform": platform.platform()}
+    for mod in ("torch", "torchvision", "ultralytics", "onnx", "onnxslim", "onnxruntime", "cv2", "numpy"):
+        try:
+            v[mod] = __import__(mod).__version__
+        except Exception:  # pragma: no cover - optional
+            pass
+    return v
+
+
+def write_recipe(path: Path, preset: str, seed: int, run_dir: Path, extra: dict) -> None:
+    stats = json.loads((run_dir / "dataset" / "stats.json").read_text())
+    rec = {"preset": preset, "recipe": PRESETS[preset], "seed": seed, "classes": list(ALL_CLASSES),
+           "dataset_stats": stats, "versions": _versions(),
+           "command": f"tls-assist train --preset {preset} --seed {seed} --run-dir {run_dir.name}",
+           **extra}
+    path.write_text(json.dumps(rec, indent=2, default=str))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="tls-assist train", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
+    ap.add_argument("--run-dir", type=Path, default=Path("runs/tls_cpu"))
+    ap.add_argument("--data-root", default=None, help="the data packs (default: $TLS_ASSIST_DATA or shared/data beside the checkout)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=DEFAULT_ONNX, help="where to write the ONNX model")
+    ap.add_argument("--recipe-out", type=Path, default=DEFAULT_RECIPE)
+    ap.add_argument("--time", type=float, default=None, help="override the preset's training time (hours)")
+    ap.add_argument("--epochs", type=int, default=None)
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: the preset's)")
+    ap.add_argument("--skip-train", action="store_true", help="export/evaluate an existing run only")
+    ap.add_argument("--skip-eval", action="store_true")
+    a = ap.parse_args(list(argv) if argv is not None else None)
+    if a.__dict__.get("preset") is None:
+        a.preset = "cpu"
+    p = PRESETS[a.preset]
+    run_dir = a.run_dir.resolve()
+    setup_offline(run_dir)
+    overrides = {k: v for k, v in (("time", a.time), ("epochs", a.epochs)) if v is not None}
+    t0 = time.time()
+    best = run_dir / "train" / "weights" / "best.pt"
+    if not a.skip_train:
+        best = train(a.preset, run_dir, a.seed, overrides, a.threads, a.data_root)
+    train_s = time.time() - t0
+    onnx_path = export_onnx(best, a.out, p["eval_imgsz"], p["threads"])
+    size_mb = onnx_path.stat().st_size / 1e6
+    print(f"exported {onnx_path} ({size_mb:.1f} MB)", flush=True)
+    extra: dict[str, Any] = {"onnx": {"path": str(onnx_path), "size_mb": round(size_mb, 2), "opset": 17,
+                                      "dynamic": True},
+                             "wall_seconds_this_invocation": round(train_s)}
+    results_csv = run_dir / "train" / "results.csv"
+    if results_csv.exists():
+        lines = results_csv.read_text().strip().splitlines()
+        extra["epochs_completed"] = max(0, len(lines) - 1)
+        if len(lines) > 1:  # Ultralytics' cumulative `time` column (seconds of training incl. per-epoch val)
+            extra["train_seconds"] = round(float(lines[-1].split(",")[1]))
+    if not a.skip_eval:
+        from tls_assist.training.dataset import build_val_variant
+
+        ds_cfg = DatasetConfig(seed=a.seed, **p["dataset"], **({"data_root": a.data_root} if a.data_root else {}))
+        for origin in ("gtsrb", "icon"):
+            if not (run_dir / "dataset" / f"data_val_{origin}.yaml").exists():
+                build_val_variant(run_dir / "dataset", origin, ds_cfg)
+        extra["metrics_onnx"] = evaluate(onnx_path, run_dir, p["eval_imgsz"], p["train"]["imgsz"], p["threads"])
+        frames = sorted((run_dir / "dataset" / "images" / "val").glob("*.jpg"))[::40][:5]
+        extra["onnx_check"] = onnx_consistency(onnx_path, best, frames, p["eval_imgsz"], p["threads"])
+        print(json.dumps(extra["metrics_onnx"], indent=1), flush=True)
+        print(json.dumps(extra["onnx_check"], indent=1), flush=True)
+    write_recipe(a.recipe_out, a.preset, a.seed, run_dir, extra)
+    (run_dir / "recipe.json").write_text(a.recipe_out.read_text())
+    print(f"wrote {a.recipe_out}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
