@@ -1,0 +1,125 @@
+"""``tls-assist eval`` end to end on 3 example CARLA frames with labels written here.
+
+The labels are the model's own detections above a confidence t, plus one small ``yield`` sign where nothing is,
+so the known answers are: every class P = R = 1 at --conf t except yield, whose recall is n / (n + 1).
+Uses the shipped model (or the one in $TLS_ASSIST_EVAL_TEST_MODEL); skipped when there is none.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from tls_assist.config import DEFAULT_MODEL
+from tls_assist.evaluation.cli import main
+from tls_assist.types import ALL_CLASSES
+
+MODEL = Path(os.environ.get("TLS_ASSIST_EVAL_TEST_MODEL", DEFAULT_MODEL))
+needs_model = pytest.mark.skipif(not MODEL.is_file(), reason=f"no model at {MODEL} (the shipped model is not built "
+                                                             "yet; set TLS_ASSIST_EVAL_TEST_MODEL to use another)")
+FAKE_YIELD = (3.0, 3.0, 7.0, 11.0)  # 4 x 8 px in the top-left corner: no detection can match it
+
+
+@pytest.fixture(scope="module")
+def labelled(tmp_path_factory, example_frames):
+    from tls_assist.detection.onnx_detector import OnnxDetector
+
+    root = tmp_path_factory.mktemp("evalset")
+    names = list(reversed(ALL_CLASSES))  # label ids differ from the model's: classes map by name
+    det = OnnxDetector(MODEL, {c: 0.001 for c in ALL_CLASSES}, imgsz=640)
+    found = []
+    for src in (example_frames[0], example_frames[6], example_frames[11]):
+        dst = root / "images" / "val" / src.name
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dst)
+        rgb = cv2.cvtColor(cv2.imread(str(dst)), cv2.COLOR_BGR2RGB)
+        found.append((dst, rgb.shape[:2], det.detect(rgb)))
+    confs = sorted((d.conf for _, _, dets in found for d in dets), reverse=True)
+    assert confs, "the model detects nothing at all on the example frames"
+    t = 0.5 if confs[0] >= 0.5 else confs[min(4, len(confs) - 1)]
+    counts = {c: 0 for c in ALL_CLASSES}
+    for k, (dst, (h, w), dets) in enumerate(found):
+        rows = []
+        for d in dets:
+            x1, y1, x2, y2 = d.box
+            if d.conf >= t and x2 - x1 > 1 and y2 - y1 > 1:
+                rows.append((d.cls, d.box))
+        if k == 0:
+            rows.append(("yield", FAKE_YIELD))
+        lines = []
+        for cls, (x1, y1, x2, y2) in rows:
+            counts[cls] += 1
+            lines.append(f"{names.index(cls)} {(x1 + x2) / 2 / w:.6f} {(y1 + y2) / 2 / h:.6f} "
+                         f"{(x2 - x1) / w:.6f} {(y2 - y1) / h:.6f}")
+        label = root / "labels" / "val" / (dst.stem + ".txt")
+        label.parent.mkdir(parents=True, exist_ok=True)
+        label.write_text("\n".join(lines) + "\n")
+    names_yaml = "\n".join(f'  {i}: "{n}"' for i, n in enumerate(names))
+    (root / "data.yaml").write_text(f"path: {root}\nval: images/val\nnames:\n{names_yaml}\n")
+    return root / "data.yaml", t, counts
+
+
+@needs_model
+def test_eval_end_to_end(labelled, tmp_path, capsys):
+    data, t, counts = labelled
+    out = tmp_path / "eval.json"
+    rc = main(["--data", str(data), "--model", str(MODEL), "--imgsz", "640", "--conf", repr(t),
+               "--latency-runs", "2", "--latency-warmup", "1", "--json", str(out), "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    for heading in ("### Models (Table I)", "#### Per class", "#### By object height", "#### Light state confusion",
+                    "#### Latency", "#### Targets"):
+        assert heading in text
+    res = json.loads(out.read_text())
+    assert res["dataset"]["images"] == 3
+    (m,) = res["models"]
+    assert m["info"]["params"] > 0 and m["info"]["file_mb"] > 0
+    for cls, n in counts.items():
+        row = m["metrics"]["classes"][cls]
+        assert row["gt"] == n
+        if cls == "yield":
+            assert row["recall"] == pytest.approx((n - 1) / n)
+        elif n:
+            assert row["recall"] == 1.0 and row["precision"] == 1.0 and row["ap50"] == pytest.approx(1.0)
+    inputs = {r["input"] for r in m["latency"]["rows"]}
+    assert inputs == {"720x1280", "380x640"}
+    assert m["panorama_median_ms"] > 0
+    assert {t["key"] for t in m["targets"]} >= {"light_ge15_recall", "light_state_accuracy", "latency_720x1280"}
+
+
+@needs_model
+def test_two_models_give_two_rows_and_json_to_stdout(labelled, capsys):
+    data, t, _ = labelled
+    rc = main(["--data", str(data), "--model", str(MODEL), "--model", str(MODEL), "--imgsz", "640",
+               "--latency-runs", "0", "--json", "-", "--no-progress", "--limit", "1"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    assert len(res["models"]) == 2 and res["models"][0]["latency"]["rows"] == []
+    assert res["dataset"]["images"] == 3 and res["models"][0]["metrics"]["images"] == 1
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--data", "/nonexistent/data.yaml"], "expected a data.yaml"),
+    (["--data", "{data}", "--model", "/nonexistent/m.onnx"], "model file /nonexistent/m.onnx not found"),
+    (["--data", "{data}", "--imgsz", "100", "--model", "{data}"], "multiple of 32"),
+    (["--data", "{data}", "--conf", "2", "--model", "{data}"], "--conf must lie in"),
+])
+def test_usage_errors_exit_2(tmp_path, capsys, args, message):
+    data = tmp_path / "data.yaml"
+    data.write_text("names: [stop]\nval: images\n")
+    (tmp_path / "images").mkdir()
+    cv2.imwrite(str(tmp_path / "images" / "a.jpg"), np.zeros((8, 8, 3), np.uint8))
+    rc = main([a.format(data=data) for a in args])
+    assert rc == 2
+    assert message in capsys.readouterr().err
+
+
+def test_help_exits_0(capsys):
+    assert main(["--help"]) == 0
+    assert "--latency-runs" in capsys.readouterr().out

@@ -1,0 +1,136 @@
+"""``tls-assist eval``: detector metrics (per class, per size bucket, light-state confusion), latency, size and
+the issue's targets, as Markdown tables on stdout and as JSON.
+
+Exit status: 0 = done, 1 = ``--check-targets`` and a target of the first model failed, 2 = usage error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from tls_assist.errors import InputError, TlsAssistError
+
+EXIT_OK, EXIT_TARGETS, EXIT_USAGE = 0, 1, 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="tls-assist eval",
+        description="Evaluate detector models on a YOLO dataset: P/R/F1 at the operating thresholds, mAP50 and "
+                    "mAP50-95 per class, by object height (<10, 10-15, 15-25, >=25 px), class-agnostic light "
+                    "detection and the light-state confusion matrix, latency and model size, and the targets. "
+                    "Several --model give one row each (the paper's Table I).")
+    p.add_argument("--data", required=True, metavar="DATA",
+                   help="Ultralytics data.yaml, or a folder of images + labels (images/, labels/)")
+    p.add_argument("--split", default="val",
+                   help="data.yaml key (train/val/test) or a folder under images/ (default: val)")
+    p.add_argument("--model", action="append", metavar="M.onnx",
+                   help="ONNX model (repeatable; default: detection.light_model of the config = the shipped model)")
+    p.add_argument("--config", metavar="FILE", help="tls-assist YAML config: thresholds, imgsz, nms_iou, threads")
+    p.add_argument("--imgsz", type=int, help="detector input size (default: detection.imgsz of the config)")
+    p.add_argument("--conf", type=float, help="one operating confidence for every class (default: the config's "
+                                               "light_conf / sign_conf)")
+    p.add_argument("--nms-iou", type=float, help="NMS IoU (default: detection.nms_iou of the config)")
+    p.add_argument("--min-conf", type=float, default=0.001,
+                   help="confidence floor of the boxes AP is computed from (default 0.001, as Ultralytics)")
+    p.add_argument("--max-det", type=int, default=300, help="boxes kept per image for AP (default 300)")
+    p.add_argument("--ap-method", choices=["coco", "ultralytics"], default="coco",
+                   help="coco: pycocotools' 101-point AP (default); ultralytics: Ultralytics' trapezoid variant "
+                        "(max 0.995), to compare with training logs")
+    p.add_argument("--names", nargs="+", metavar="NAME", help="class names of the label ids (folder datasets)")
+    p.add_argument("--threads", type=int, nargs="+",
+                   help="CPU thread settings to time (0 = onnxruntime's choice; default: detection.threads)")
+    p.add_argument("--latency-runs", type=int, default=30, help="timed detect() calls per setting (0 = no latency)")
+    p.add_argument("--latency-warmup", type=int, default=5, help="untimed calls before timing")
+    p.add_argument("--limit", type=int, help="evaluate only the first N images (quick checks)")
+    p.add_argument("--json", metavar="FILE", help="write all results as JSON here ('-' = stdout instead of tables)")
+    p.add_argument("--check-targets", action="store_true",
+                   help="exit 1 when a target of the first model fails (CI)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    return p
+
+
+def _clean(obj: Any) -> Any:
+    """JSON without NaN/inf (null instead) and with plain Python numbers."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float):
+        return None if math.isnan(obj) or math.isinf(obj) else round(obj, 6)
+    if hasattr(obj, "item") and callable(obj.item):  # numpy scalar
+        return _clean(obj.item())
+    return obj
+
+
+def run(args: argparse.Namespace) -> int:
+    from tls_assist.config import load_config
+    from tls_assist.evaluation.dataset import load_dataset
+    from tls_assist.evaluation.runner import EvalSettings, operating_thresholds, run_eval
+    from tls_assist.evaluation.tables import render
+
+    config = load_config(args.config)
+    det = config.detection
+    imgsz = args.imgsz if args.imgsz is not None else det.imgsz
+    if imgsz < 32 or imgsz % 32:
+        raise InputError(f"--imgsz must be a multiple of 32 and >= 32, got {imgsz}")
+    if args.conf is not None and not 0.0 <= args.conf <= 1.0:
+        raise InputError(f"--conf must lie in [0, 1], got {args.conf}")
+    if args.latency_runs < 0 or args.limit is not None and args.limit < 1:
+        raise InputError("--latency-runs must be >= 0 and --limit >= 1")
+    dataset = load_dataset(args.data, args.split, args.names)
+    models = args.model or [det.light_model]
+    for m in models:
+        if not Path(m).is_file():
+            hint = "" if args.model else " (the configured detection.light_model; pass --model M.onnx)"
+            raise InputError(f"model file {m} not found{hint}")
+    settings = EvalSettings(
+        thresholds=operating_thresholds(det.light_conf, det.sign_conf, args.conf),
+        imgsz=imgsz,
+        nms_iou=args.nms_iou if args.nms_iou is not None else det.nms_iou,
+        threads=args.threads or [det.threads],
+        min_conf=args.min_conf,
+        max_det=args.max_det,
+        ap_method=args.ap_method,
+        latency_runs=args.latency_runs,
+        latency_warmup=args.latency_warmup,
+        limit=args.limit,
+        progress=not args.no_progress,
+    )
+    results = _clean(run_eval(models, dataset, settings))
+    if args.json == "-":
+        json.dump(results, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        sys.stdout.write(render(results))
+        if args.json:
+            try:
+                Path(args.json).write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
+            except OSError as exc:
+                raise InputError(f"cannot write --json file {args.json}: {exc.strerror}") from None
+    sys.stdout.flush()
+    if args.check_targets and any(t["pass"] is False for t in results["models"][0]["targets"]):
+        return EXIT_TARGETS
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    except SystemExit as exc:  # --help (0) or a usage error argparse already printed (2)
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    try:
+        return run(args)
+    except TlsAssistError as exc:
+        print(f"tls-assist eval: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

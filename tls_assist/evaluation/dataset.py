@@ -1,0 +1,316 @@
+"""Read a YOLO-format evaluation set: an Ultralytics ``data.yaml`` and a split, or a folder of images + labels.
+
+* ``data.yaml``: ``path`` (relative paths are read from the YAML's folder), split keys (``train`` / ``val`` /
+  ``test``) naming a folder, a ``.txt`` list of images or a list of either, and ``names`` (dict or list).
+  ``--split`` is such a key; when it is not one, it is taken as a folder ``images/<split>`` (or a path) under
+  ``path``, e.g. ``--split val_tiles``.
+* A folder: ``DIR/images/<split>`` + ``DIR/labels/<split>``, or ``DIR/images`` + ``DIR/labels``, or images with
+  their ``.txt`` next to them / in ``DIR/labels``. Class names from a ``data.yaml`` or ``classes.txt`` in the
+  folder, else the ones given, else tls-assist's class order (``ALL_CLASSES``).
+* Labels: ``cls xc yc w h`` normalised (Ultralytics); polygon rows (``cls x1 y1 x2 y2 ...``) become their
+  bounding box. The label file of ``.../images/<s>/x.jpg`` is ``.../labels/<s>/x.txt`` (Ultralytics' rule).
+* Optional sign origins: ``.../origins/<s>/x.txt`` with one token per label line (``icon``, ``gtsrb``, ``-``);
+  when present, sign targets are checked per origin. (The dataset builder does not write these yet.)
+
+Class names map by NAME onto the model's classes (see :func:`map_classes`), never by id.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Mapping, Sequence
+
+import cv2
+import numpy as np
+import yaml
+
+from tls_assist.errors import InputError
+from tls_assist.types import ALL_CLASSES
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
+
+
+@dataclass
+class Sample:
+    """One image with its labels; boxes are normalised until :meth:`load` scales them to the image."""
+
+    image_path: Path
+    label_path: Path | None
+    cls: np.ndarray  # (N,) dataset class ids
+    boxes_norm: np.ndarray  # (N, 4) xc, yc, w, h in [0, 1]
+    origins: list[str] | None = None
+
+    def load(self) -> tuple[np.ndarray, np.ndarray]:
+        """(RGB image, (N, 4) pixel boxes x1, y1, x2, y2)."""
+        bgr = cv2.imread(str(self.image_path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise InputError(f"cannot read image {self.image_path}")
+        h, w = bgr.shape[:2]
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), to_pixels(self.boxes_norm, w, h)
+
+
+@dataclass
+class EvalDataset:
+    root: Path
+    split: str
+    image_dirs: list[Path]
+    names: list[str]  # dataset class id -> name
+    samples: list[Sample] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __iter__(self) -> Iterator[Sample]:
+        return iter(self.samples)
+
+    def describe(self) -> dict:
+        n_boxes = sum(len(s.cls) for s in self.samples)
+        return {"root": str(self.root), "split": self.split, "image_dirs": [str(p) for p in self.image_dirs],
+                "images": len(self.samples), "boxes": n_boxes, "names": self.names, "notes": self.notes}
+
+
+def to_pixels(boxes_norm: np.ndarray, w: int, h: int) -> np.ndarray:
+    b = np.asarray(boxes_norm, dtype=np.float64).reshape(-1, 4)
+    xc, yc, bw, bh = b[:, 0] * w, b[:, 1] * h, b[:, 2] * w, b[:, 3] * h
+    return np.stack([xc - bw / 2, yc - bh / 2, xc + bw / 2, yc + bh / 2], axis=1)
+
+
+def normalise_name(name: object) -> str:
+    """YAML reads an unquoted ``off`` as False; names compare lower-case with spaces/dashes as underscores."""
+    if name is False:
+        return "off"
+    if name is True:
+        return "on"
+    return str(name).strip().lower().replace(" ", "_").replace("-", "_")
+
+
+def read_names(raw: object) -> list[str]:
+    if isinstance(raw, Mapping):
+        try:
+            ids = sorted(int(k) for k in raw)
+        except (TypeError, ValueError):
+            raise InputError(f"data.yaml names must map integer ids to names, got keys {list(raw)[:5]}") from None
+        table = {int(k): v for k, v in raw.items()}
+        return [normalise_name(table[i]) if i in table else f"class_{i}" for i in range(ids[-1] + 1)] if ids else []
+    if isinstance(raw, (list, tuple)):
+        return [normalise_name(n) for n in raw]
+    raise InputError(f"data.yaml names must be a list or a mapping id -> name, got {type(raw).__name__}")
+
+
+def read_label_file(path: Path | None) -> tuple[np.ndarray, np.ndarray]:
+    """(cls (N,), boxes (N, 4) normalised xc yc w h); a missing file is an image without objects."""
+    cls: list[int] = []
+    boxes: list[list[float]] = []
+    if path is not None and path.is_file():
+        for lineno, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            parts = line.split()
+            if not parts:
+                continue
+            try:
+                values = [float(v) for v in parts]
+            except ValueError:
+                raise InputError(f"{path}:{lineno}: label line is not numeric: {line!r}") from None
+            if len(values) == 5:
+                box = values[1:]
+            elif len(values) >= 7 and len(values) % 2 == 1:  # polygon
+                xs, ys = np.array(values[1::2]), np.array(values[2::2])
+                box = [(xs.min() + xs.max()) / 2, (ys.min() + ys.max()) / 2, xs.max() - xs.min(), ys.max() - ys.min()]
+            else:
+                raise InputError(f"{path}:{lineno}: expected 'cls xc yc w h' (or a polygon), got {line!r}")
+            cls.append(int(values[0]))
+            boxes.append(box)
+    return np.asarray(cls, np.int64), np.asarray(boxes, np.float64).reshape(-1, 4)
+
+
+def label_path_for(image: Path) -> Path:
+    """Ultralytics' rule: the last ``/images/`` in the path becomes ``/labels/``, suffix ``.txt``."""
+    s = str(image)
+    a, b = f"{os.sep}images{os.sep}", f"{os.sep}labels{os.sep}"
+    if a in s:
+        head, _, tail = s.rpartition(a)
+        return Path(head + b + tail).with_suffix(".txt")
+    return image.with_suffix(".txt")
+
+
+def _origin_path(label: Path) -> Path | None:
+    s = str(label)
+    a = f"{os.sep}labels{os.sep}"
+    if a not in s:
+        return None
+    head, _, tail = s.rpartition(a)
+    return Path(head + f"{os.sep}origins{os.sep}" + tail)
+
+
+def _images_in(d: Path) -> list[Path]:
+    return sorted(p for p in d.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+
+
+def _make_samples(images: Sequence[Path], label_dir: Path | None = None) -> list[Sample]:
+    samples = []
+    for im in images:
+        lp = (label_dir / (im.stem + ".txt")) if label_dir is not None else label_path_for(im)
+        if label_dir is None and not lp.is_file() and (im.with_suffix(".txt")).is_file():
+            lp = im.with_suffix(".txt")
+        cls, boxes = read_label_file(lp)
+        origins = None
+        op = _origin_path(lp)
+        if op is not None and op.is_file():
+            tokens = [t.strip() for t in op.read_text(encoding="utf-8").splitlines() if t.strip()]
+            if len(tokens) != len(cls):
+                raise InputError(f"{op} has {len(tokens)} origin lines but {lp} has {len(cls)} labels")
+            origins = ["" if t == "-" else t for t in tokens]
+        samples.append(Sample(im, lp if lp.is_file() else None, cls, boxes, origins))
+    return samples
+
+
+def _resolve_split_entry(root: Path, entry: object) -> list[Path]:
+    entries = entry if isinstance(entry, list) else [entry]
+    images: list[Path] = []
+    for e in entries:
+        p = Path(str(e))
+        p = p if p.is_absolute() else root / p
+        if p.is_dir():
+            images += _images_in(p)
+        elif p.is_file() and p.suffix == ".txt":
+            for line in p.read_text(encoding="utf-8").splitlines():
+                line = line.strip()
+                if line:
+                    q = Path(line)  # Ultralytics: "./x" is relative to the list's folder
+                    if not q.is_absolute():
+                        q = p.parent / q if line.startswith("./") or (p.parent / q).exists() else root / q
+                    images.append(q)
+        else:
+            raise InputError(f"split entry {e!r} resolves to {p}, which is neither a folder nor a .txt image list")
+    return images
+
+
+def load_yolo_yaml(path: Path, split: str = "val") -> EvalDataset:
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path} is not valid YAML: {exc}") from None
+    if not isinstance(data, Mapping) or "names" not in data:
+        raise InputError(f"{path} is not an Ultralytics data.yaml (needs at least 'names' and a split key)")
+    root = Path(str(data.get("path") or "."))
+    if not root.is_absolute():
+        root = (path.parent / root).resolve()
+    if not root.is_dir():
+        alt = path.parent.resolve()  # a dataset copied elsewhere still works when data.yaml moved with it
+        if (alt / "images").is_dir():
+            root = alt
+        else:
+            raise InputError(f"{path}: dataset folder {root} does not exist")
+    names = read_names(data["names"])
+    notes = []
+    if split in data and split not in ("path", "names", "nc"):
+        images = _resolve_split_entry(root, data[split])
+        dirs = [Path(str(e)) if Path(str(e)).is_absolute() else root / str(e)
+                for e in (data[split] if isinstance(data[split], list) else [data[split]])]
+        notes.append(f"split {split!r} = {data[split]} (from {path.name})")
+    else:
+        cand = [root / "images" / split, root / split]
+        d = next((c for c in cand if c.is_dir()), None)
+        if d is None:
+            keys = [k for k in data if k not in ("path", "names", "nc", "download")]
+            raise InputError(f"{path}: split {split!r} is neither a key ({', '.join(map(str, keys))}) nor a folder "
+                             f"{cand[0]}")
+        images, dirs = _images_in(d), [d]
+        notes.append(f"split {split!r} = folder {d}")
+    if not images:
+        raise InputError(f"{path}: split {split!r} holds no images")
+    return EvalDataset(root, split, dirs, names, _make_samples(images), notes)
+
+
+def load_folder(folder: Path, split: str = "val", names: Sequence[str] | None = None) -> EvalDataset:
+    notes: list[str] = []
+    label_dir: Path | None = None
+    if (folder / "images" / split).is_dir():
+        image_dir = folder / "images" / split
+    elif (folder / "images").is_dir():
+        image_dir = folder / "images"
+    else:
+        image_dir = folder
+        if (folder / "labels").is_dir():
+            label_dir = folder / "labels"
+    images = _images_in(image_dir)
+    if not images:
+        raise InputError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {image_dir}")
+    found_names: list[str] | None = None
+    for cand in (folder / "data.yaml", folder / "classes.txt", folder / "labels" / "classes.txt",
+                 (label_dir or label_path_for(images[0]).parent) / "classes.txt"):
+        if cand.is_file():
+            if cand.suffix == ".yaml":
+                raw = yaml.safe_load(cand.read_text(encoding="utf-8"))
+                if isinstance(raw, Mapping) and "names" in raw:
+                    found_names = read_names(raw["names"])
+            else:
+                found_names = [normalise_name(line) for line in cand.read_text(encoding="utf-8").splitlines()
+                               if line.strip()]
+            if found_names is not None:
+                notes.append(f"class names from {cand}")
+                break
+    if names:
+        found_names = [normalise_name(n) for n in names]
+        notes.append("class names given on the command line")
+    if found_names is None:
+        found_names = list(ALL_CLASSES)
+        notes.append("no data.yaml / classes.txt: label ids read as tls-assist's class order " + ", ".join(ALL_CLASSES))
+    return EvalDataset(folder, split, [image_dir], found_names, _make_samples(images, label_dir), notes)
+
+
+def load_dataset(data: str | Path, split: str = "val", names: Sequence[str] | None = None) -> EvalDataset:
+    """A data.yaml (+ split) or a folder of images and labels."""
+    p = Path(data)
+    if p.is_file() and p.suffix in (".yaml", ".yml"):
+        ds = load_yolo_yaml(p, split)
+        if names:
+            ds.names = [normalise_name(n) for n in names]
+            ds.notes.append("class names given on the command line replace data.yaml's")
+        return ds
+    if p.is_dir():
+        return load_folder(p, split, names)
+    raise InputError(f"--data {data}: expected a data.yaml file or a folder of images and labels")
+
+
+@dataclass
+class ClassMap:
+    """Dataset class id -> model class index (-1 = not evaluated)."""
+
+    to_model: np.ndarray
+    unmapped: dict[str, int]  # dataset names the model does not know -> number of boxes (dropped)
+    absent: list[str]  # model classes without any GT box
+
+    def notes(self) -> list[str]:
+        out = []
+        if self.unmapped:
+            out.append("dataset classes the model does not know (their boxes are dropped, so detections on them "
+                       "count as false positives): "
+                       + ", ".join(f"{k} ({v} boxes)" for k, v in self.unmapped.items()))
+        if self.absent:
+            out.append("model classes with no ground truth in this split (AP undefined; their predictions "
+                       "still count as false positives): " + ", ".join(self.absent))
+        return out
+
+
+def map_classes(dataset: EvalDataset, model_classes: Sequence[str]) -> ClassMap:
+    model = [normalise_name(c) for c in model_classes]
+    to_model = np.array([model.index(n) if n in model else -1 for n in dataset.names], dtype=np.int64)
+    counts = np.zeros(max(len(dataset.names), 1), np.int64)
+    for s in dataset.samples:
+        bad = (s.cls < 0) | (s.cls >= len(dataset.names))
+        if bad.any():
+            raise InputError(f"{s.label_path}: class id {int(s.cls[bad][0])} outside data.yaml names "
+                             f"(0..{len(dataset.names) - 1})")
+        counts += np.bincount(s.cls, minlength=len(counts))[: len(counts)]
+    if len(dataset.names) and (to_model < 0).all():
+        raise InputError(f"none of the dataset's classes ({', '.join(dataset.names)}) is a class of the model "
+                         f"({', '.join(model_classes)}); names are matched by name")
+    unmapped = {n: int(counts[i]) for i, n in enumerate(dataset.names) if to_model[i] < 0}
+    present = {int(to_model[i]) for i in range(len(dataset.names)) if to_model[i] >= 0 and counts[i] > 0}
+    absent = [c for i, c in enumerate(model_classes) if i not in present]
+    return ClassMap(to_model, unmapped, absent)

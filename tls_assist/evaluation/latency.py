@@ -1,0 +1,262 @@
+"""Latency of the detector stage and the size of a model.
+
+* Latency: median and p95 wall-clock ms of ``OnnxDetector.detect()`` (letterbox + inference + decode + NMS,
+  i.e. the whole detector stage) per frame after warm-up, at the operating thresholds, on a 720x1280 frame (the
+  panorama) and on the dataset's own frame size. Backends: onnxruntime on the CPU (always, with each thread
+  setting asked for), onnxruntime CUDA where ``CUDAExecutionProvider`` is available, OpenVINO on the CPU where
+  the ``openvino`` package is importable; the others are reported as skipped with the reason.
+* Size: the file size in MB (10^6 bytes) and the parameter count, the number of elements of the graph's
+  initializers (weights and biases after export, so BatchNorm is already folded in). It is read with the
+  ``onnx`` package when importable, else with the small protobuf reader below (``onnx`` is not a runtime
+  dependency); ``None`` if neither can read the file.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+PANORAMA_HW = (720, 1280)
+
+
+# --- model size -------------------------------------------------------------------------------------------------
+
+
+def _varint(buf: memoryview, pos: int) -> tuple[int, int]:
+    result = shift = 0
+    while True:
+        b = buf[pos]
+        pos += 1
+        result |= (b & 0x7F) << shift
+        if not b & 0x80:
+            return result, pos
+        shift += 7
+
+
+def _fields(buf: memoryview, start: int = 0, end: int | None = None):
+    """Yield (field number, wire type, value) of one protobuf message; LEN values are (start, end) offsets."""
+    pos, end = start, len(buf) if end is None else end
+    while pos < end:
+        key, pos = _varint(buf, pos)
+        number, wire = key >> 3, key & 7
+        if wire == 0:
+            value, pos = _varint(buf, pos)
+        elif wire == 1:
+            value, pos = None, pos + 8
+        elif wire == 2:
+            n, pos = _varint(buf, pos)
+            value, pos = (pos, pos + n), pos + n
+        elif wire == 5:
+            value, pos = None, pos + 4
+        else:
+            raise ValueError(f"unsupported protobuf wire type {wire}")
+        yield number, wire, value
+
+
+def _tensor_elements(buf: memoryview, start: int, end: int) -> int:
+    dims: list[int] = []
+    for number, wire, value in _fields(buf, start, end):
+        if number == 1:  # TensorProto.dims (int64, packed or not)
+            if wire == 0:
+                dims.append(value)
+            elif wire == 2:
+                p, e = value
+                while p < e:
+                    d, p = _varint(buf, p)
+                    dims.append(d)
+    return int(np.prod(dims)) if dims else 1
+
+
+def count_parameters_protobuf(path: str | Path) -> int:
+    """Sum of initializer elements, read from the ONNX protobuf wire format without the ``onnx`` package
+    (ModelProto.graph = 7, GraphProto.initializer = 5, GraphProto.sparse_initializer = 15, TensorProto.dims = 1,
+    SparseTensorProto.values = 1)."""
+    buf = memoryview(Path(path).read_bytes())
+    total = 0
+    for number, wire, value in _fields(buf):
+        if number != 7 or wire != 2:
+            continue
+        for gnum, gwire, gval in _fields(buf, *value):
+            if gwire != 2:
+                continue
+            if gnum == 5:
+                total += _tensor_elements(buf, *gval)
+            elif gnum == 15:
+                for snum, swire, sval in _fields(buf, *gval):
+                    if snum == 1 and swire == 2:
+                        total += _tensor_elements(buf, *sval)
+    return total
+
+
+def count_parameters(path: str | Path) -> tuple[int | None, str]:
+    """(parameter count or None, how it was read)."""
+    try:
+        import onnx  # type: ignore[import-not-found]
+    except ImportError:
+        onnx = None
+    if onnx is not None:
+        try:
+            model = onnx.load(str(path), load_external_data=False)
+            n = sum(int(np.prod(t.dims)) if len(t.dims) else 1 for t in model.graph.initializer)
+            n += sum(int(np.prod(s.values.dims)) for s in model.graph.sparse_initializer)
+            return n, "onnx"
+        except Exception:  # fall through to the wire reader
+            pass
+    try:
+        return count_parameters_protobuf(path), "protobuf reader"
+    except Exception as exc:  # a file onnxruntime can load but we cannot walk: report nothing rather than guess
+        return None, f"unreadable ({exc})"
+
+
+def model_info(path: str | Path) -> dict[str, Any]:
+    import onnxruntime as ort
+
+    p = Path(path)
+    params, how = count_parameters(p)
+    info: dict[str, Any] = {"path": str(p), "file_mb": round(p.stat().st_size / 1e6, 3), "params": params,
+                            "params_read_by": how}
+    try:
+        options = ort.SessionOptions()
+        options.log_severity_level = 3
+        sess = ort.InferenceSession(str(p), options, providers=["CPUExecutionProvider"])
+        meta = sess.get_modelmeta().custom_metadata_map
+        info["description"] = meta.get("description", "")
+        info["export_imgsz"] = meta.get("imgsz")
+        info["ultralytics_version"] = meta.get("version")
+        info["input_shape"] = [d if isinstance(d, int) else str(d) for d in sess.get_inputs()[0].shape]
+    except Exception as exc:  # model_info is informative only; the detector reports load errors properly
+        info["error"] = str(exc)
+    return info
+
+
+def model_size_name(info: Mapping[str, Any]) -> str:
+    """'YOLO11n' from Ultralytics' description 'Ultralytics YOLO11n model trained on ...', else the file stem."""
+    desc = str(info.get("description") or "")
+    words = desc.split()
+    if len(words) >= 2 and words[0] == "Ultralytics":
+        return words[1]
+    return Path(str(info.get("path", "model"))).stem
+
+
+# --- latency ----------------------------------------------------------------------------------------------------
+
+
+def time_calls(fn: Callable[[], Any], runs: int, warmup: int) -> dict[str, Any]:
+    for _ in range(max(0, warmup)):
+        fn()
+    times = []
+    for _ in range(max(1, runs)):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1000.0)
+    arr = np.asarray(times)
+    return {"median_ms": float(np.median(arr)), "p95_ms": float(np.percentile(arr, 95)),
+            "mean_ms": float(arr.mean()), "min_ms": float(arr.min()), "runs": len(times), "warmup": warmup}
+
+
+class _OpenVinoSession:
+    """Stands in for an onnxruntime session inside OnnxDetector (only ``run`` is used)."""
+
+    def __init__(self, path: Path, threads: int) -> None:
+        import openvino as ov  # type: ignore[import-not-found]
+
+        core = ov.Core()
+        config = {"INFERENCE_NUM_THREADS": int(threads)} if threads > 0 else {}
+        self.compiled = core.compile_model(core.read_model(str(path)), "CPU", config)
+        self.request = self.compiled.create_infer_request()
+        self.output = self.compiled.output(0)
+
+    def run(self, _outputs: Any, feeds: Mapping[str, np.ndarray]) -> list[np.ndarray]:
+        result = self.request.infer({0: next(iter(feeds.values()))})
+        return [np.asarray(result[self.output])]
+
+
+def available_backends() -> tuple[list[str], list[str]]:
+    """(backends to time, notes on the ones skipped)."""
+    import onnxruntime as ort
+
+    backends, notes = ["onnxruntime-cpu"], []
+    if "CUDAExecutionProvider" in ort.get_available_providers():
+        backends.append("onnxruntime-cuda")
+    else:
+        notes.append("onnxruntime-cuda skipped: no CUDAExecutionProvider (no GPU / onnxruntime-gpu not installed)")
+    try:
+        import openvino  # type: ignore[import-not-found]  # noqa: F401
+
+        backends.append("openvino-cpu")
+    except ImportError:
+        notes.append("openvino-cpu skipped: the openvino package is not installed (pip install tls-assist[openvino])")
+    return backends, notes
+
+
+def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float, threads: int,
+                  backend: str = "onnxruntime-cpu"):
+    from tls_assist.detection.onnx_detector import OnnxDetector
+
+    det = OnnxDetector(model, thresholds, imgsz=imgsz, nms_iou=nms_iou, threads=threads)
+    if backend == "onnxruntime-cuda":
+        import onnxruntime as ort
+
+        sess = ort.InferenceSession(str(model), providers=["CUDAExecutionProvider", "CPUExecutionProvider"])
+        if sess.get_providers()[0] != "CUDAExecutionProvider":
+            raise RuntimeError("onnxruntime fell back to the CPU")
+        det.session = sess
+    elif backend == "openvino-cpu":
+        det.session = _OpenVinoSession(Path(model), threads)
+    elif backend != "onnxruntime-cpu":
+        raise ValueError(f"unknown backend {backend!r}")
+    return det
+
+
+def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -> np.ndarray:
+    """A ``hw`` RGB frame: a real frame resized (content matters little, but NMS load does), else a gradient."""
+    import cv2
+
+    h, w = hw
+    if image is not None:
+        return np.ascontiguousarray(cv2.resize(image, (w, h), interpolation=cv2.INTER_LINEAR))
+    y, x = np.mgrid[0:h, 0:w]
+    return np.stack([(x * 255 // w), (y * 255 // h), np.full_like(x, 128)], axis=2).astype(np.uint8)
+
+
+def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float,
+                    inputs: Mapping[str, np.ndarray], threads: Sequence[int] = (0,), runs: int = 30,
+                    warmup: int = 5, backends: Sequence[str] | None = None) -> dict[str, Any]:
+    """Rows {backend, threads, input, median_ms, p95_ms, ...} for each backend x thread setting x input."""
+    if backends is None:
+        backends, notes = available_backends()
+    else:
+        notes = []
+    rows = []
+    load_before = _loadavg()
+    for backend in backends:
+        for n_threads in (threads if backend != "onnxruntime-cuda" else threads[:1]):
+            try:
+                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend)
+            except Exception as exc:  # a backend that cannot load the model is a note, not a failure
+                notes.append(f"{backend} (threads {n_threads}) skipped: {exc}")
+                break
+            for name, image in inputs.items():
+                stats = time_calls(lambda: det.detect(image), runs, warmup)
+                rows.append({"backend": backend, "threads": n_threads, "input": name,
+                             "input_hw": list(image.shape[:2]), **stats})
+    load_after = _loadavg()
+    if load_before is not None and load_after is not None and max(load_before, load_after) > 1.5 * _cpus():
+        notes.append(f"the machine was busy while timing (1-min load average {load_before:.1f} -> {load_after:.1f} on "
+                     f"{_cpus()} CPUs): the times are pessimistic")
+    return {"rows": rows, "notes": notes, "loadavg_1m": [load_before, load_after], "cpus": _cpus()}
+
+
+def _loadavg() -> float | None:
+    try:
+        return float(os.getloadavg()[0])
+    except (OSError, AttributeError):  # not on this platform
+        return None
+
+
+def _cpus() -> int:
+    return os.cpu_count() or 1

@@ -1,0 +1,122 @@
+"""Run one model over an evaluation set and collect metrics, latency, size and targets (the Python API behind
+``tls-assist eval``)."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from tls_assist.evaluation import latency as lat
+from tls_assist.evaluation.dataset import EvalDataset, map_classes
+from tls_assist.evaluation.metrics import ImageData, check_targets, evaluate, json_ready
+from tls_assist.types import ALL_CLASSES
+
+#: Ultralytics' validation settings: every box down to confidence 0.001, at most 300 per image.
+EVAL_MIN_CONF = 0.001
+MAX_DET = 300
+
+
+@dataclass
+class EvalSettings:
+    thresholds: dict[str, float]  # operating confidence per class
+    imgsz: int = 1280
+    nms_iou: float = 0.5
+    threads: list[int] = field(default_factory=lambda: [0])
+    min_conf: float = EVAL_MIN_CONF
+    max_det: int = MAX_DET
+    ap_method: str = "coco"
+    latency_runs: int = 30
+    latency_warmup: int = 5
+    limit: int | None = None
+    progress: bool = False
+
+    def to_json(self) -> dict[str, Any]:
+        return {"thresholds": self.thresholds, "imgsz": self.imgsz, "nms_iou": self.nms_iou,
+                "threads": self.threads, "min_conf": self.min_conf, "max_det": self.max_det,
+                "ap_method": self.ap_method, "latency_runs": self.latency_runs,
+                "latency_warmup": self.latency_warmup, "limit": self.limit}
+
+
+def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: int = MAX_DET,
+            limit: int | None = None, progress: bool = False) -> tuple[list[ImageData], np.ndarray | None, list]:
+    """Detections and GT of every image, classes as indices into ``detector.model_classes``.
+    Returns (images, first RGB image, list of (h, w))."""
+    from tqdm import tqdm
+
+    index = {c: i for i, c in enumerate(detector.model_classes)}
+    samples = dataset.samples[:limit] if limit else dataset.samples
+    out, sizes, first = [], [], None
+    for sample in tqdm(samples, unit="img", file=sys.stderr, disable=not progress, dynamic_ncols=True):
+        image, gt = sample.load()
+        if first is None:
+            first = image
+        sizes.append(image.shape[:2])
+        dets = detector.detect(image)[:max_det]
+        g_cls = to_model[sample.cls] if len(sample.cls) else np.zeros(0, np.int64)
+        keep = g_cls >= 0
+        origins = None if sample.origins is None else [o for o, k in zip(sample.origins, keep) if k]
+        out.append(ImageData.make(gt[keep], g_cls[keep], [d.box for d in dets], [d.conf for d in dets],
+                                  [index[d.cls] for d in dets], origins, sample.image_path.name))
+    return out, first, sizes
+
+
+def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettings) -> dict[str, Any]:
+    """Everything ``tls-assist eval`` reports for one model (JSON-ready)."""
+    from tls_assist.detection.onnx_detector import OnnxDetector
+
+    info = lat.model_info(model)
+    # one low-confidence run gives AP and (filtered at the operating thresholds) P/R/F1, see metrics
+    low = {c: min(settings.min_conf, float(settings.thresholds.get(c, 0.25))) for c in ALL_CLASSES}
+    detector = OnnxDetector(model, low, imgsz=settings.imgsz, nms_iou=settings.nms_iou, threads=settings.threads[0])
+    classes = list(detector.model_classes)
+    cmap = map_classes(dataset, classes)
+    operating = {c: float(settings.thresholds.get(c, 0.25)) for c in classes}
+    images, first, sizes = predict(detector, dataset, cmap.to_model, settings.max_det, settings.limit,
+                                   settings.progress)
+    report = evaluate(images, classes, operating, settings.ap_method)
+
+    latency: dict[str, Any] = {"rows": [], "notes": []}
+    if settings.latency_runs > 0:
+        inputs = {"720x1280": lat.panorama_from(first)}
+        if sizes:
+            hw = max(set(map(tuple, sizes)), key=sizes.count)
+            if tuple(hw) != lat.PANORAMA_HW:
+                inputs[f"{hw[0]}x{hw[1]}"] = first if first is not None and first.shape[:2] == hw else \
+                    lat.panorama_from(first, hw)
+        latency = lat.measure_latency(model, operating, settings.imgsz, settings.nms_iou, inputs, settings.threads,
+                                      settings.latency_runs, settings.latency_warmup)
+    panorama = [r for r in latency["rows"] if r["backend"] == "onnxruntime-cpu" and r["input"] == "720x1280"]
+    pano_ms = panorama[0]["median_ms"] if panorama else None
+    targets = check_targets(report, pano_ms)
+    return {
+        "model": str(model),
+        "name": lat.model_size_name(info),
+        "info": info,
+        "classes": classes,
+        "class_notes": cmap.notes(),
+        "frame_sizes": sorted({f"{h}x{w}" for h, w in sizes}),
+        "metrics": json_ready(report),
+        "latency": latency,
+        "panorama_median_ms": pano_ms,
+        "targets": targets,
+    }
+
+
+def operating_thresholds(light_conf: Mapping[str, float], sign_conf: Mapping[str, float],
+                         override: float | None = None) -> dict[str, float]:
+    out = {**{k: float(v) for k, v in light_conf.items()}, **{k: float(v) for k, v in sign_conf.items()}}
+    if override is not None:
+        out = {k: float(override) for k in out}
+    return out
+
+
+def run_eval(models: Sequence[str | Path], dataset: EvalDataset, settings: EvalSettings) -> dict[str, Any]:
+    return {
+        "dataset": dataset.describe(),
+        "settings": settings.to_json(),
+        "models": [evaluate_model(m, dataset, settings) for m in models],
+    }

@@ -1,0 +1,147 @@
+"""Markdown rendering of ``tls-assist eval`` results (the structure of :func:`runner.run_eval`)."""
+
+from __future__ import annotations
+
+from typing import Any, Iterable, Mapping, Sequence
+
+from tls_assist.evaluation.metrics import LIGHT, SIZE_BUCKETS
+from tls_assist.types import LIGHT_STATES, SIGN_CLASSES
+
+
+def fmt(value: Any, digits: int = 3) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(fmt(v) if not isinstance(v, str) else v for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _lat(model: Mapping[str, Any], inp: str, backend: str = "onnxruntime-cpu") -> str:
+    rows = [r for r in model["latency"]["rows"] if r["backend"] == backend and r["input"] == inp]
+    if not rows:
+        return "-"
+    r = rows[0]
+    return f"{r['median_ms']:.1f} ({r['p95_ms']:.1f})"
+
+
+def overall_table(results: Mapping[str, Any]) -> str:
+    models = results["models"]
+    native = sorted({r["input"] for m in models for r in m["latency"]["rows"] if r["input"] != "720x1280"})
+    header = ["model", "params (M)", "file (MB)", "imgsz", "P", "R", "F1", "mAP50", "mAP50-95", "lights mAP50",
+              "signs mAP50", "light det. R", "state acc.", "ORT CPU 720x1280 ms, median (p95)"]
+    header += [f"ORT CPU {n} ms" for n in native]
+    rows = []
+    for m in models:
+        g = m["metrics"]["groups"]
+        a = g.get("all", {})
+        ld = m["metrics"].get("light_detection") or {}
+        params = m["info"].get("params")
+        row = [f"{m['name']} (`{m['model']}`)", None if params is None else params / 1e6, m["info"]["file_mb"],
+               results["settings"]["imgsz"], a.get("precision"), a.get("recall"), a.get("f1"), a.get("map50"),
+               a.get("map50_95"), g.get("lights", {}).get("map50"), g.get("signs", {}).get("map50"),
+               ld.get("recall"), (ld.get("confusion") or {}).get("state_accuracy"), _lat(m, "720x1280")]
+        row += [_lat(m, n) for n in native]
+        rows.append(row)
+    return table(header, rows)
+
+
+def class_table(model: Mapping[str, Any]) -> str:
+    met = model["metrics"]
+    header = ["class", "GT", "pred", "TP", "FP", "P", "R", "F1", "AP50", "AP50-95", "conf", "best F1 (at conf)"]
+    rows = []
+    for name, r in met["classes"].items():
+        best = "-" if r["f1_max"] is None else f"{r['f1_max']:.3f} ({r['conf_at_f1_max']:.2f})"
+        rows.append([name, r["gt"], r["pred"], r["tp"], r["fp"], r["precision"], r["recall"], r["f1"], r["ap50"],
+                     r["ap50_95"], r["conf"], best])
+    ld = met.get("light_detection")
+    if ld:
+        best = "-" if ld["f1_max"] is None else f"{ld['f1_max']:.3f} ({ld['conf_at_f1_max']:.2f})"
+        rows.append([f"**{LIGHT} (any state)**", ld["gt"], ld["pred"], ld["tp"], ld["fp"], ld["precision"],
+                     ld["recall"], ld["f1"], ld["ap50"], ld["ap50_95"], "per state", best])
+    for gname, g in met["groups"].items():
+        rows.append([f"**{gname}** ({g['classes_with_gt']} cl. with GT)", g["gt"], g["pred"], g["tp"], g["fp"],
+                     g["precision"], g["recall"], g["f1"], g["map50"], g["map50_95"], "", ""])
+    return table(header, rows)
+
+
+def _cell(value: float | None, n: int) -> str:
+    return f"{fmt(value, 2)} ({n})" if n else "- (0)"
+
+
+def bucket_table(model: Mapping[str, Any]) -> str:
+    buckets = model["metrics"]["size_buckets"]
+    names = [b for b, _, _ in SIZE_BUCKETS]
+    header = ["view"] + [f"R {b}" for b in names] + [f"P {b}" for b in names]
+    order = [LIGHT, *LIGHT_STATES, "signs", *SIGN_CLASSES]
+    rows = []
+    for view in [v for v in order if v in buckets] + [v for v in buckets if v not in order]:
+        b = buckets[view]
+        label = "light (any state)" if view == LIGHT else view
+        if all(b[k]["gt"] == 0 and b[k]["pred"] == 0 for k in names):
+            continue
+        rows.append([label] + [_cell(b[k]["recall"], b[k]["gt"]) for k in names]
+                    + [_cell(b[k]["precision"], b[k]["pred"]) for k in names])
+    return table(header, rows)
+
+
+def confusion_table(model: Mapping[str, Any]) -> str:
+    ld = model["metrics"].get("light_detection")
+    if not ld:
+        return "(the model has no light classes)"
+    conf = ld["confusion"]
+    rows = [[f"GT {r}" if r != "(none)" else "no light (FP)"] + [conf["matrix"][r][c] for c in conf["cols"]]
+            for r in conf["rows"]]
+    out = table(["GT \\ predicted"] + conf["cols"], rows)
+    by_h = conf["matched_by_height"]
+    acc = ", ".join(f"{b}: {fmt(v['state_accuracy'])} ({v['matched']})" for b, v in by_h.items())
+    return (f"{out}\n\nState accuracy of matched lights: {fmt(conf['state_accuracy'])} "
+            f"({conf['correct']}/{conf['matched']}); by GT height: {acc}")
+
+
+def targets_table(model: Mapping[str, Any]) -> str:
+    rows = []
+    for t in model["targets"]:
+        status = {True: "PASS", False: "FAIL", None: "n/a"}[t["pass"]]
+        rows.append([t["name"], t["value"], f"{t['op']} {t['target']:g}", status, t["margin"], t["n"], t["note"]])
+    return table(["target", "value", "required", "result", "margin", "n", "note"], rows)
+
+
+def latency_table(model: Mapping[str, Any]) -> str:
+    rows = [[r["backend"], str(r["threads"] or "auto"), r["input"], f"{r['median_ms']:.1f}", f"{r['p95_ms']:.1f}",
+             r["runs"]]
+            for r in model["latency"]["rows"]]
+    out = table(["backend", "threads", "input", "median ms", "p95 ms", "runs"], rows) if rows else "(not measured)"
+    notes = model["latency"].get("notes") or []
+    return out + ("".join(f"\n\n* {n}" for n in notes) if notes else "")
+
+
+def render(results: Mapping[str, Any]) -> str:
+    ds = results["dataset"]
+    s = results["settings"]
+    parts = [
+        f"## Detector evaluation: {ds['root']} split `{ds['split']}` ({ds['images']} images, {ds['boxes']} boxes)",
+        f"imgsz {s['imgsz']}, NMS IoU {s['nms_iou']}, AP: {s['ap_method']} 101-point, IoU 0.50:0.95; "
+        f"P/R/F1 at IoU 0.5 at the operating thresholds; mAP over classes with GT; groups pool counts.",
+        *(f"* {n}" for n in ds.get("notes", [])),
+        "### Models (Table I)",
+        overall_table(results),
+    ]
+    for m in results["models"]:
+        parts += [f"### {m['name']}: `{m['model']}`"]
+        parts += [f"* {n}" for n in m.get("class_notes", [])]
+        parts += ["#### Per class", class_table(m),
+                  "#### By object height (px of the evaluated image): recall by GT height, precision by "
+                  "prediction height, value (count)", bucket_table(m),
+                  "#### Light state confusion (class-agnostic matches, IoU 0.5, operating point)",
+                  confusion_table(m),
+                  "#### Latency (detect(): letterbox + inference + decode + NMS)", latency_table(m),
+                  "#### Targets", targets_table(m)]
+    return "\n\n".join(parts) + "\n"
