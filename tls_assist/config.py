@@ -85,7 +85,12 @@ class DetectionConfig:
     sign_model: str = param(
         str(DEFAULT_MODEL), "ONNX model for traffic signs; when it is the light model's file it runs once for both"
     )
-    backend: str = param("onnxruntime", "inference backend", ("onnxruntime",))
+    backend: str = param(
+        "onnxruntime", "inference engine; openvino needs the [openvino] extra", ("onnxruntime", "openvino")
+    )
+    precision: str = param(
+        "default", "OpenVINO inference precision (default = bf16 on CPUs with AMX, else f32)", ("default", "f32", "bf16")
+    )
     threads: int = param(0, "CPU threads of the inference session; 0 lets the backend choose")
     imgsz: int = param(1280, "longest side of the detector input in pixels (letterboxed, stride 32)")
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")

@@ -50,8 +50,10 @@ detection:
   light_model: null  # null = the model shipped in tls_assist/models/
   # ONNX model for traffic signs; when it is the light model's file it runs once for both; a relative path is read from the current directory
   sign_model: null  # null = the model shipped in tls_assist/models/
-  # inference backend (onnxruntime)
+  # inference engine; openvino needs the [openvino] extra (onnxruntime | openvino)
   backend: onnxruntime
+  # OpenVINO inference precision (default = bf16 on CPUs with AMX, else f32) (default | f32 | bf16)
+  precision: default
   # CPU threads of the inference session; 0 lets the backend choose
   threads: 0
   # longest side of the detector input in pixels (letterboxed, stride 32)

@@ -74,7 +74,8 @@ class Pipeline:
         by_file: dict[str, dict[str, float]] = {}
         for model, thresholds in wanted.values():
             by_file.setdefault(str(Path(model).resolve()), {}).update(thresholds)
-        sessions = {path: OnnxDetector(path, thresholds, det.imgsz, det.nms_iou, det.threads)
+        sessions = {path: OnnxDetector(path, thresholds, det.imgsz, det.nms_iou, det.threads, det.backend,
+                                       det.precision)
                     for path, thresholds in by_file.items()}
         return {family: sessions[str(Path(model).resolve())] for family, (model, _) in wanted.items()}
 

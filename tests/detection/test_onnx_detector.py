@@ -71,3 +71,21 @@ def test_missing_and_broken_model_files(tmp_path):
 def test_a_model_without_the_wanted_classes_is_refused():
     with pytest.raises(ModelError, match="knows none of the classes"):
         OnnxDetector(DEFAULT_MODEL, {"pedestrian": 0.5})
+
+
+@pytest.mark.parametrize("precision", ["f32", "default"])
+def test_openvino_backend_agrees_with_onnxruntime(example_frames, precision):
+    pytest.importorskip("openvino", reason="OpenVINO is an optional extra ([openvino])")
+    image = cv2.cvtColor(cv2.imread(str(example_frames[6])), cv2.COLOR_BGR2RGB)
+    reference = OnnxDetector(DEFAULT_MODEL, ALL, imgsz=640).detect(image)
+    found = OnnxDetector(DEFAULT_MODEL, ALL, imgsz=640, backend="openvino", precision=precision).detect(image)
+    assert [d.cls for d in found] == [d.cls for d in reference]
+    tolerance = 1e-3 if precision == "f32" else 0.05  # bf16 on CPUs with AMX
+    for a, b in zip(found, reference):
+        assert a.conf == pytest.approx(b.conf, abs=tolerance)
+        np.testing.assert_allclose(a.box, b.box, atol=0.5 if precision == "f32" else 3)
+
+
+def test_unknown_backend_is_refused():
+    with pytest.raises(ModelError, match="unknown detection backend"):
+        OnnxDetector(DEFAULT_MODEL, ALL, backend="tensorflow")

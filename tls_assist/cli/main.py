@@ -59,6 +59,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("tls_assist.cli.run_cmd:run_main", "run the pipeline on images, folders of frames or videos"),
     "replay": ("tls_assist.cli.run_cmd:replay_main", "run stages 3-7 on recorded detections (JSONL)"),
     "config": ("tls_assist.cli.config_cmd:main", "print the default config (YAML) or its parameter table"),
+    "bench": ("tls_assist.benchmark.cli:main", "speed of the whole pipeline on the three-view rig, vs the paper's models"),
     "eval": ("tls_assist.evaluation.cli:main", "detector metrics, size buckets, latency and targets on a YOLO dataset"),
     "report": ("tls_assist.report.cli:main", "tables from CARLA leaderboard result files"),
     "serve": ("tls_assist.integrations.service:serve_main", "local service for agents in other Python environments"),

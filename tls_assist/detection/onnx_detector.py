@@ -1,4 +1,5 @@
-"""ONNX Runtime backend: loads an Ultralytics-exported YOLO model once and reuses session and buffers."""
+"""The YOLO detector: loads an Ultralytics-exported ONNX model once and reuses session and buffers; runs on ONNX
+Runtime (the default) or OpenVINO (``openvino_session.py``)."""
 
 from __future__ import annotations
 
@@ -32,7 +33,8 @@ class OnnxDetector:
     from it are never reported, so one fused model can serve as the light detector and the sign detector."""
 
     def __init__(self, model_path: str | Path, thresholds: Mapping[str, float], imgsz: int = 1280,
-                 nms_iou: float = 0.5, threads: int = 0) -> None:
+                 nms_iou: float = 0.5, threads: int = 0, backend: str = "onnxruntime",
+                 precision: str = "default") -> None:
         import onnxruntime as ort
 
         self.path = Path(model_path)
@@ -65,6 +67,14 @@ class OnnxDetector:
         self.thresholds = np.array([thresholds.get(n, np.inf) for n in self.model_classes], dtype=np.float32)
         self.imgsz = imgsz
         self.nms_iou = nms_iou
+        self.backend = backend
+        if backend == "openvino":
+            from tls_assist.detection.openvino_session import OpenVinoSession
+
+            # onnxruntime above read the file's shape and class names; OpenVINO only runs it
+            self.session = OpenVinoSession(str(self.path), precision, threads)
+        elif backend != "onnxruntime":
+            raise ModelError(f"unknown detection backend {backend!r}; expected onnxruntime or openvino")
         self._plans: dict[tuple[int, int], LetterboxPlan] = {}
 
     def detect(self, image: np.ndarray) -> list[Detection]:

@@ -158,23 +158,6 @@ def time_calls(fn: Callable[[], Any], runs: int, warmup: int) -> dict[str, Any]:
             "mean_ms": float(arr.mean()), "min_ms": float(arr.min()), "runs": len(times), "warmup": warmup}
 
 
-class _OpenVinoSession:
-    """Stands in for an onnxruntime session inside OnnxDetector (only ``run`` is used)."""
-
-    def __init__(self, path: Path, threads: int) -> None:
-        import openvino as ov  # type: ignore[import-not-found]
-
-        core = ov.Core()
-        config = {"INFERENCE_NUM_THREADS": int(threads)} if threads > 0 else {}
-        self.compiled = core.compile_model(core.read_model(str(path)), "CPU", config)
-        self.request = self.compiled.create_infer_request()
-        self.output = self.compiled.output(0)
-
-    def run(self, _outputs: Any, feeds: Mapping[str, np.ndarray]) -> list[np.ndarray]:
-        result = self.request.infer({0: next(iter(feeds.values()))})
-        return [np.asarray(result[self.output])]
-
-
 def available_backends() -> tuple[list[str], list[str]]:
     """(backends to time, notes on the ones skipped)."""
     import onnxruntime as ort
@@ -197,7 +180,8 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
                   backend: str = "onnxruntime-cpu"):
     from tls_assist.detection.onnx_detector import OnnxDetector
 
-    det = OnnxDetector(model, thresholds, imgsz=imgsz, nms_iou=nms_iou, threads=threads)
+    engine = "openvino" if backend == "openvino-cpu" else "onnxruntime"
+    det = OnnxDetector(model, thresholds, imgsz=imgsz, nms_iou=nms_iou, threads=threads, backend=engine)
     if backend == "onnxruntime-cuda":
         import onnxruntime as ort
 
@@ -205,9 +189,7 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
         if sess.get_providers()[0] != "CUDAExecutionProvider":
             raise RuntimeError("onnxruntime fell back to the CPU")
         det.session = sess
-    elif backend == "openvino-cpu":
-        det.session = _OpenVinoSession(Path(model), threads)
-    elif backend != "onnxruntime-cpu":
+    elif backend not in ("onnxruntime-cpu", "openvino-cpu"):
         raise ValueError(f"unknown backend {backend!r}")
     return det
 

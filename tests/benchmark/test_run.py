@@ -1,0 +1,151 @@
+"""The benchmark's result schema, the paper-models-missing path and the concurrent detector wrapper.
+
+Speed is measured, never asserted: these tests only check what is reported and how."""
+
+import json
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+
+from tls_assist.benchmark import cli, paper_models
+from tls_assist.benchmark.run import BenchOptions, concurrent_detectors, make_config, paper_overrides, run_benchmark
+from tls_assist.config import DEFAULT_MODEL
+from tls_assist.types import LIGHT_STATES, SIGN_CLASSES, Detection
+
+STAGE_KEYS = {"preprocess", "detection", "relevance", "validation", "signs", "message", "total"}
+
+
+class FakeDetector:
+    """Stands in for the ONNX model: one red light near the panorama's top, records the thread it ran on."""
+
+    def __init__(self, classes, found=()):
+        self.class_names = list(classes)
+        self.found = list(found)
+        self.threads = []
+        self.shapes = []
+
+    def detect(self, image):
+        self.threads.append(threading.get_ident())
+        self.shapes.append(getattr(image, "shape", None))
+        return list(self.found)
+
+
+def _tiny(tmp_path, **kw):
+    defaults = dict(frames=2, warmup=1, stitch_runs=2, threads=(0,), paper_models_dir=tmp_path / "none")
+    defaults.update(kw)
+    return BenchOptions(**defaults)
+
+
+def test_tiny_run_of_ours_has_the_json_schema(tmp_path, example_frames):
+    fused = FakeDetector(LIGHT_STATES + SIGN_CLASSES, [Detection("red", 0.9, (600, 100, 610, 125))])
+    result = run_benchmark(_tiny(tmp_path, frames_dir=example_frames[0].parent),
+                           ours_detectors={"lights": fused, "signs": fused})
+    json.loads(json.dumps(result))  # serialisable as is
+    for key in ("pipeline_ms_p50", "pipeline_ms_p95", "fps", "peak_rss_mb", "stitch_ms_p50"):
+        assert isinstance(result[key], (int, float)) and result[key] > 0, key
+    assert result["paper_ms_p50"] is None and result["ratio"] is None and "paper_missing" in result
+    assert STAGE_KEYS <= set(result["stages_ms"])
+    for figures in result["stages_ms"].values():
+        assert set(figures) == {"p50", "p95"} and figures["p95"] >= figures["p50"] >= 0
+    ours = result["ours"]
+    assert ours["frames"] == 2 and ours["warmup"] == 1 and ours["views"] == {"stitched": 2}
+    assert ours["image_hw"] == [720, 1280] and ours["config"]["colour_order"] == "bgra"
+    assert all(shape == (720, 1280, 3) for shape in fused.shapes)  # the panorama, once per frame
+    assert len(fused.shapes) == 3  # 1 warm-up + 2 timed: the fused model runs once per frame
+    machine = result["machine"]
+    assert machine["cpu"]["logical_cores"] >= 1 and machine["memory_gib"] and machine["python"]
+    assert "CPUExecutionProvider" in machine["backends"]["onnxruntime"]["providers"]
+    assert machine["backends"]["openvino"]["available"] in (True, False)
+    assert result["inputs"]["views_hwc"] == {"front": [900, 1200, 4], "left": [300, 400, 4], "right": [300, 400, 4]}
+    assert result["stitching"]["stitch_ms"]["p50"] > 0 and result["stitching"]["maps_build_ms"] > 0
+    assert result["targets_met"]["ratio_min"] is None
+    assert any(b["provider"] == "CPUExecutionProvider" for b in result["backends"] if "provider" in b)
+
+
+def test_missing_paper_models_are_explained(tmp_path, monkeypatch):
+    for extra, expected in ((False, "pip install -e '.[train]'"), (True, "--build-paper-models")):
+        monkeypatch.setattr(paper_models, "training_extra_available", lambda extra=extra: extra)
+        message = paper_models.missing_message(tmp_path)
+        assert expected in message and "tls-assist bench --build-paper-models" in message
+        assert "--paper-models DIR" in message and "yolo11x_lights.onnx" in message and str(tmp_path) in message
+    fused = FakeDetector(LIGHT_STATES + SIGN_CLASSES)
+    result = run_benchmark(_tiny(tmp_path), ours_detectors={"lights": fused, "signs": fused})
+    assert "--paper-models DIR" in result["paper_missing"]
+
+
+def test_build_without_the_training_extra_is_a_usage_error(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(paper_models, "training_extra_available", lambda: False)
+    code = cli.main(["--build-paper-models", "--paper-models", str(tmp_path), "--frames", "1"])
+    assert code == 2
+    assert "pip install -e '.[train]'" in capsys.readouterr().err
+
+
+def test_cached_paper_models_are_found_and_configured(tmp_path):
+    assert paper_models.find_paper_models(tmp_path) is None
+    for path in paper_models.paper_model_paths(tmp_path).values():
+        path.write_bytes(b"")
+    paths = paper_models.find_paper_models(tmp_path)
+    assert {p.name for p in paths.values()} == {"yolo11x_lights.onnx", "yolo11l_signs.onnx"}
+    config = make_config(BenchOptions(overrides={"detection.imgsz": 640}), paper_overrides(paths))
+    assert config.detection.light_model.endswith("yolo11x_lights.onnx")
+    assert config.detection.sign_model.endswith("yolo11l_signs.onnx")
+    assert config.detection.imgsz == 640 and config.preprocessing.colour_order == "bgra"
+    classes = {m.family: m.classes for m in paper_models.PAPER_MODELS}
+    assert classes == {"lights": LIGHT_STATES, "signs": SIGN_CLASSES}
+
+
+def test_concurrent_wrapper_runs_signs_beside_lights_and_returns_the_same():
+    lights = FakeDetector(LIGHT_STATES, [Detection("red", 0.9, (1, 1, 5, 9))])
+    signs = FakeDetector(SIGN_CLASSES, [Detection("stop", 0.8, (10, 10, 30, 30))])
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        wrapped = concurrent_detectors({"lights": lights, "signs": signs}, pool)
+        for _ in range(2):
+            assert wrapped["lights"].detect("img") == lights.found
+            assert wrapped["signs"].detect("img") == signs.found
+        assert wrapped["signs"].detect("img") == signs.found  # nothing pending: runs itself
+    assert lights.threads[0] == threading.get_ident()
+    assert signs.threads[0] != threading.get_ident()
+    assert wrapped["lights"].class_names == list(LIGHT_STATES)
+
+
+def test_parse_variant_and_threads():
+    assert cli.parse_variant("detection.imgsz=640,preprocessing.output_height=448") == (
+        "detection.imgsz=640,preprocessing.output_height=448",
+        {"detection.imgsz": 640, "preprocessing.output_height": 448})
+    with pytest.raises(Exception, match="KEY=VALUE"):
+        cli.parse_variant("imgsz")
+    assert cli._threads("1,2,0") == (1, 2, 0)
+
+
+@pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="the shipped model is not built yet")
+def test_cli_tiny_run_with_the_shipped_model_writes_json(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    code = cli.main(["--frames", "2", "--warmup", "1", "--threads", "0", "--imgsz", "320", "--stitch-runs", "2",
+                     "--paper-models", str(tmp_path / "none"), "--json", str(out), "--quiet"])
+    assert code == 0
+    table = capsys.readouterr().out
+    assert "| ours (defaults + detection.imgsz=320)" in table and "paper row missing" in table
+    data = json.loads(out.read_text())
+    assert isinstance(data["pipeline_ms_p50"], float) and data["paper_ms_p50"] is None and data["ratio"] is None
+    assert data["ours"]["detectors"][0]["input_shape"] == [1, 3, 192, 320]
+    assert data["command"].startswith("tls-assist bench --frames 2")
+
+
+def test_cli_json_on_stdout_with_a_stand_in_model(tmp_path, monkeypatch, capsys):
+    from tls_assist.benchmark import run as run_module
+
+    original = run_module.run_benchmark
+    fused = FakeDetector(LIGHT_STATES + SIGN_CLASSES)
+    monkeypatch.setattr(run_module, "run_benchmark",
+                        lambda options, log: original(options, log, ours_detectors={"lights": fused, "signs": fused}))
+    code = cli.main(["--frames", "2", "--warmup", "0", "--stitch-runs", "2", "--threads", "0",
+                     "--paper-models", str(tmp_path), "--json"])
+    assert code == 0
+    captured = capsys.readouterr()
+    data = json.loads(captured.out)  # stdout holds the JSON only
+    for key in ("pipeline_ms_p50", "pipeline_ms_p95"):
+        assert isinstance(data[key], float)
+    assert "paper_ms_p50" in data and "ratio" in data and data["paper"] is None
+    assert "# tls-assist bench" in captured.err and "| preprocess" in captured.err
+    assert "--paper-models DIR" in captured.err  # the table says how to get the paper row
