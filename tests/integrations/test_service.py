@@ -280,7 +280,7 @@ def test_sessions_share_the_loaded_model(monkeypatch):
     class FakeOnnx:
         class_names = ScriptedDetector.class_names
 
-        def __init__(self, path, thresholds, imgsz, nms_iou, threads):
+        def __init__(self, path, thresholds, *settings):
             loaded.append(sorted(thresholds))
 
         def detect(self, image):

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from tls_assist.training import compose
+from tls_assist.training.dataset import default_data_root
 
-DATA = Path("/work/shared/data")
+DATA = Path(default_data_root())
 ICONS = DATA / "icons"
 GTSRB = DATA / "gtsrb_crops"
 needs_icons = pytest.mark.skipif(not ICONS.is_dir(), reason=f"icon pack not present at {ICONS}")

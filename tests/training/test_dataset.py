@@ -12,7 +12,7 @@ import yaml
 from tls_assist.training import dataset as ds
 from tls_assist.types import ALL_CLASSES
 
-DATA = Path("/work/shared/data")
+DATA = Path(ds.default_data_root())
 needs_data = pytest.mark.skipif(not (DATA / "carla_od" / "images").is_dir(),
                                 reason=f"shared data packs not present under {DATA}")
 

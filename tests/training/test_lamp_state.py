@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from tls_assist.training import lamp_state as ls
+from tls_assist.training.dataset import default_data_root
 
-DATA = Path("/work/shared/data/carla_od")
+DATA = Path(default_data_root()) / "carla_od"
 
 
 def hsv_colour(h: int, s: int, v: int) -> tuple[int, int, int]:

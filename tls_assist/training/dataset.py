@@ -44,9 +44,15 @@ CARLA_TRAFFIC_SIGN = 4
 VAL_TOWNS = ("Town02",)
 
 
+DEVELOPER_DATA = Path("/work/shared/data")  # where the developer machines keep the data packs
+
+
 def default_data_root() -> str:
-    """``$TLS_ASSIST_DATA`` if set, else ``shared/data`` beside the checkout (the developer data packs)."""
-    return os.environ.get("TLS_ASSIST_DATA") or str(Path(__file__).resolve().parents[3] / "shared" / "data")
+    """``$TLS_ASSIST_DATA`` if set, else ``shared/data`` beside the checkout, else the developer machines' copy."""
+    if os.environ.get("TLS_ASSIST_DATA"):
+        return os.environ["TLS_ASSIST_DATA"]
+    beside = Path(__file__).resolve().parents[3] / "shared" / "data"
+    return str(beside if beside.is_dir() else DEVELOPER_DATA)
 
 
 @dataclass
