@@ -5,7 +5,17 @@ Usage (the training venv needs torch, ultralytics, onnx, onnxslim, onnxruntime):
     tls-assist train --preset cpu --run-dir runs/tls_cpu
 
 Re-running the same command resumes from ``<run-dir>/train/weights/last.pt`` if that run is unfinished; a
-finished run goes straight to export / evaluation. Everything runs offline: the environment variables below are
+finished run goes straight to export / evaluation.
+
+Fine-tuning (a second stage from existing weights, as a *new* run in a new run dir)::
+
+    tls-assist train --preset cpu --seed 0 --init runs/tls_cpu/train/weights/last.pt \
+        --reuse-dataset runs/tls_cpu/dataset --run-dir runs/tls_cpu_ft --time 0.8
+
+starts from those weights with the preset's data and augmentation but :data:`FINETUNE` (lower lr0, short
+warm-up); the init weights, their sha256, their own run's recipe reference, the seed and the time budget are
+written to ``<run-dir>/init.json`` at the start and copied into ``recipe.json`` (``stages``). Re-running the
+same command resumes the fine-tune run like any other. Everything runs offline: the environment variables below are
 set before Ultralytics is imported, fonts are copied into a config dir inside the run folder, settings sync is
 off. Ultralytics (AGPL-3.0) is imported only inside functions, so the rest of ``tls_assist.training`` needs only
 numpy / OpenCV / yaml.
@@ -58,6 +68,11 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+#: Overrides of the preset's ``train`` args for a fine-tune stage (``--init``): the weights are already trained,
+#: so a lower peak learning rate and a short warm-up (no large warm-up bias lr).
+FINETUNE: dict[str, Any] = dict(lr0=0.0005, warmup_epochs=0.5, warmup_bias_lr=0.0005)
+
+
 def setup_offline(run_dir: Path) -> Path:
     """Environment for a fully offline Ultralytics run; returns the config dir. Call before importing it."""
     cfg_dir = run_dir / "yolo_config"
@@ -98,9 +113,66 @@ def _finished(last_pt: Path) -> bool:
     return ck.get("optimizer") is None
 
 
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def init_record(init: Path, seed: int, time_h: float | None, preset: str, args: dict | None = None) -> dict:
+    """What a fine-tune stage started from: the weights (path, sha256) and their own run's recipe reference
+    (``<init run dir>/recipe.json`` for ``<run>/train/weights/x.pt``: path, sha256, command, seed, epochs,
+    training seconds), plus this stage's seed, time budget and fine-tune args. Needs no torch."""
+    init = Path(init).resolve()
+    rec: dict[str, Any] = {"init_weights": str(init), "init_sha256": _sha256(init), "seed": seed,
+                           "time_budget_h": time_h, "preset": preset,
+                           "finetune_overrides": dict(FINETUNE), "train_args": args}
+    init_run = init.parents[2] if len(init.parents) > 2 and init.parent.name == "weights" else init.parent
+    recipe = init_run / "recipe.json"
+    if recipe.exists():
+        r = json.loads(recipe.read_text())
+        rec["init_recipe"] = {"path": str(recipe), "sha256": _sha256(recipe),
+                              **{k: r.get(k) for k in ("preset", "seed", "command", "epochs_completed",
+                                                       "train_seconds")},
+                              "stages": r.get("stages")}
+        if r.get("metrics_onnx", {}).get("val_full_frames"):
+            rec["init_recipe"]["val_full_frames_all"] = r["metrics_onnx"]["val_full_frames"]["all"]
+    else:
+        rec["init_recipe"] = None
+    return rec
+
+
+def reuse_dataset(src: Path, run_dir: Path) -> Path:
+    """Symlink an existing (seeded) dataset into ``run_dir/dataset`` so it is not rebuilt."""
+    src = Path(src).resolve()
+    if not (src / "stats.json").exists():
+        raise FileNotFoundError(f"{src} is not a built dataset (no stats.json)")
+    dst = run_dir / "dataset"
+    if dst.is_symlink() or dst.exists():
+        if dst.resolve() != src:
+            raise FileExistsError(f"{dst} exists and is not {src}")
+        return dst
+    run_dir.mkdir(parents=True, exist_ok=True)
+    dst.symlink_to(src, target_is_directory=True)
+    return dst
+
+
+def finetune_args(preset: str, overrides: dict | None = None) -> dict:
+    """The ``YOLO.train`` args of a fine-tune stage: preset, then :data:`FINETUNE`, then CLI overrides."""
+    args = dict(PRESETS[preset]["train"])
+    args.update(FINETUNE)
+    args.update(overrides or {})
+    return args
+
+
 def train(preset: str, run_dir: Path, seed: int, overrides: dict | None = None, threads: int | None = None,
-          data_root: str | None = None) -> Path:
-    """Build the dataset if missing, train (or resume) and return the path of best.pt."""
+          data_root: str | None = None, init: Path | None = None) -> Path:
+    """Build the dataset if missing, train (or resume) and return the path of best.pt. With ``init`` a new run
+    fine-tunes from those weights (see :data:`FINETUNE`); an unfinished run in ``run_dir`` is resumed as usual."""
     p = PRESETS[preset]
     run_dir.mkdir(parents=True, exist_ok=True)
     setup_offline(run_dir)
@@ -122,6 +194,15 @@ def train(preset: str, run_dir: Path, seed: int, overrides: dict | None = None, 
         allowed = {k: v for k, v in (overrides or {}).items() if k in ("time", "batch", "workers")}
         print(f"resuming from {last} {allowed}", flush=True)
         YOLO(str(last)).train(resume=True, **allowed)
+        return wdir / "best.pt"
+    if init is not None:
+        args = finetune_args(preset, overrides)
+        rec = init_record(Path(init), seed, args.get("time"), preset, args)
+        (run_dir / "init.json").write_text(json.dumps(rec, indent=2, default=str))
+        print(f"fine-tuning from {init} {FINETUNE}", flush=True)
+        model = YOLO(str(Path(init).resolve()))
+        model.train(data=str(ds_dir / "data.yaml"), project=str(run_dir), name="train", exist_ok=True, seed=seed,
+                    deterministic=True, pretrained=True, verbose=True, **args)
         return wdir / "best.pt"
     args = dict(p["train"])
     args.update(overrides or {})
@@ -231,16 +312,40 @@ def _versions() -> dict:
     return v
 
 
-def write_recipe(path: Path, preset: str, seed: int, run_dir: Path, extra: dict) -> None:
+def stage_records(run_dir: Path) -> dict:
+    """``init`` (what a fine-tune run started from, from ``<run-dir>/init.json``) and ``stages`` (the chain of
+    runs behind the weights, oldest first), or {} for a run trained from scratch."""
+    f = run_dir / "init.json"
+    if not f.exists():
+        return {}
+    init = json.loads(f.read_text())
+    prev = init.get("init_recipe") or {}
+    stages = list(prev.get("stages") or [])
+    if not stages and prev:
+        stages = [{k: prev.get(k) for k in ("command", "seed", "epochs_completed", "train_seconds")}
+                  | {"recipe": prev.get("path"), "from": "scratch"}]
+    return {"init": init, "stages": stages}
+
+
+def write_recipe(path: Path, preset: str, seed: int, run_dir: Path, extra: dict, command: str | None = None) -> None:
     stats = json.loads((run_dir / "dataset" / "stats.json").read_text())
     rec = {"preset": preset, "recipe": PRESETS[preset], "seed": seed, "classes": list(ALL_CLASSES),
            "dataset_stats": stats, "versions": _versions(),
-           "command": f"tls-assist train --preset {preset} --seed {seed} --run-dir {run_dir.name}",
+           "command": command or f"tls-assist train --preset {preset} --seed {seed} --run-dir {run_dir.name}",
            **extra}
+    st = stage_records(run_dir)
+    if st:
+        rec["init"] = st["init"]
+        rec["stages"] = st["stages"] + [{"command": rec["command"], "seed": seed,
+                                         "epochs_completed": extra.get("epochs_completed"),
+                                         "train_seconds": extra.get("train_seconds"),
+                                         "recipe": str(run_dir / "recipe.json"),
+                                         "from": st["init"].get("init_weights"),
+                                         "train_args": st["init"].get("train_args")}]
     path.write_text(json.dumps(rec, indent=2, default=str))
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tls-assist train", description=__doc__.split("\n\n")[0])
     ap.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
     ap.add_argument("--run-dir", type=Path, default=Path("runs/tls_cpu"))
@@ -253,17 +358,51 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: the preset's)")
     ap.add_argument("--skip-train", action="store_true", help="export/evaluate an existing run only")
     ap.add_argument("--skip-eval", action="store_true")
+    ap.add_argument("--init", type=Path, default=None, metavar="WEIGHTS",
+                    help="fine-tune from these .pt weights as a new run in --run-dir (lower lr0, short warm-up); "
+                         "an unfinished run there is resumed instead")
+    ap.add_argument("--reuse-dataset", type=Path, default=None, metavar="DIR",
+                    help="symlink this already built dataset as <run-dir>/dataset instead of building one")
+    return ap
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    ap = build_parser()
     a = ap.parse_args(list(argv) if argv is not None else None)
     if a.__dict__.get("preset") is None:
         a.preset = "cpu"
+    if a.init is not None and not a.init.is_file():
+        ap.error(f"--init: no such weights file: {a.init}")
+    return a
+
+
+def command_line(a: argparse.Namespace) -> str:
+    """The ``tls-assist train`` command that reproduces this invocation (recorded in recipe.json)."""
+    parts = [f"tls-assist train --preset {a.preset} --seed {a.seed}"]
+    if a.init is not None:
+        parts.append(f"--init {a.init}")
+    if a.reuse_dataset is not None:
+        parts.append(f"--reuse-dataset {a.reuse_dataset}")
+    parts.append(f"--run-dir {a.run_dir}")
+    if a.time is not None:
+        parts.append(f"--time {a.time:g}")
+    if a.epochs is not None:
+        parts.append(f"--epochs {a.epochs}")
+    return " ".join(parts)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    a = parse_args(argv)
     p = PRESETS[a.preset]
     run_dir = a.run_dir.resolve()
     setup_offline(run_dir)
+    if a.reuse_dataset is not None:
+        reuse_dataset(a.reuse_dataset, run_dir)
     overrides = {k: v for k, v in (("time", a.time), ("epochs", a.epochs)) if v is not None}
     t0 = time.time()
     best = run_dir / "train" / "weights" / "best.pt"
     if not a.skip_train:
-        best = train(a.preset, run_dir, a.seed, overrides, a.threads, a.data_root)
+        best = train(a.preset, run_dir, a.seed, overrides, a.threads, a.data_root, a.init)
     train_s = time.time() - t0
     onnx_path = export_onnx(best, a.out, p["eval_imgsz"], p["threads"])
     size_mb = onnx_path.stat().st_size / 1e6
@@ -289,7 +428,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         extra["onnx_check"] = onnx_consistency(onnx_path, best, frames, p["eval_imgsz"], p["threads"])
         print(json.dumps(extra["metrics_onnx"], indent=1), flush=True)
         print(json.dumps(extra["onnx_check"], indent=1), flush=True)
-    write_recipe(a.recipe_out, a.preset, a.seed, run_dir, extra)
+    write_recipe(a.recipe_out, a.preset, a.seed, run_dir, extra, command_line(a))
     (run_dir / "recipe.json").write_text(a.recipe_out.read_text())
     print(f"wrote {a.recipe_out}", flush=True)
     return 0

@@ -1,0 +1,101 @@
+"""Fine-tune stage (``--init``): argument parsing, fine-tune args, init / stage recording. No torch needed."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tls_assist.training import train as tr
+
+
+def _fake_run(tmp_path: Path, name: str = "first", stages=None) -> Path:
+    """A finished run dir: weights file + its recipe.json + a minimal dataset stats.json."""
+    run = tmp_path / name
+    (run / "train" / "weights").mkdir(parents=True)
+    (run / "train" / "weights" / "last.pt").write_bytes(b"not really torch")
+    rec = {"preset": "cpu", "seed": 0, "command": f"tls-assist train --run-dir {name}", "epochs_completed": 25,
+           "train_seconds": 3427, "metrics_onnx": {"val_full_frames": {"all": {"mAP50": 0.5933}}}}
+    if stages is not None:
+        rec["stages"] = stages
+    (run / "recipe.json").write_text(json.dumps(rec))
+    (run / "dataset").mkdir()
+    (run / "dataset" / "stats.json").write_text(json.dumps({"images": {"train": 1}}))
+    return run
+
+
+def test_parse_init_and_command_line(tmp_path):
+    run = _fake_run(tmp_path)
+    w = run / "train" / "weights" / "last.pt"
+    a = tr.parse_args(["--init", str(w), "--reuse-dataset", str(run / "dataset"), "--run-dir", "runs/ft",
+                       "--time", "0.8"])
+    assert a.init == w and a.time == 0.8 and a.preset == "cpu" and a.seed == 0
+    cmd = tr.command_line(a)
+    assert cmd.startswith("tls-assist train --preset cpu --seed 0")
+    assert f"--init {w}" in cmd and "--run-dir runs/ft" in cmd and "--time 0.8" in cmd
+    # without --init nothing changes (plain / resumed runs)
+    b = tr.parse_args(["--run-dir", "runs/x"])
+    assert b.init is None and b.reuse_dataset is None
+    assert tr.command_line(b) == "tls-assist train --preset cpu --seed 0 --run-dir runs/x"
+
+
+def test_parse_init_missing_file_errors(tmp_path):
+    with pytest.raises(SystemExit):
+        tr.parse_args(["--init", str(tmp_path / "nope.pt")])
+
+
+def test_finetune_args_lower_lr_short_warmup():
+    base = tr.PRESETS["cpu"]["train"]
+    ft = tr.finetune_args("cpu", {"time": 0.5})
+    assert ft["lr0"] < base["lr0"] and ft["warmup_epochs"] < base["warmup_epochs"]
+    assert ft["time"] == 0.5
+    # data / augmentation rules of the preset are kept
+    for k in ("imgsz", "fliplr", "hsv_h", "mosaic", "optimizer", "batch"):
+        assert ft[k] == base[k]
+    assert tr.PRESETS["cpu"]["train"] == base  # preset not mutated
+
+
+def test_init_record_and_stages(tmp_path):
+    run = _fake_run(tmp_path)
+    w = run / "train" / "weights" / "last.pt"
+    rec = tr.init_record(w, 0, 0.8, "cpu", tr.finetune_args("cpu", {"time": 0.8}))
+    assert rec["init_weights"] == str(w.resolve()) and len(rec["init_sha256"]) == 64
+    assert rec["seed"] == 0 and rec["time_budget_h"] == 0.8
+    ir = rec["init_recipe"]
+    assert ir["path"] == str(run / "recipe.json") and len(ir["sha256"]) == 64
+    assert ir["epochs_completed"] == 25 and ir["train_seconds"] == 3427
+    assert ir["val_full_frames_all"] == {"mAP50": 0.5933}
+
+    ft = tmp_path / "ft"
+    tr.reuse_dataset(run / "dataset", ft)
+    assert (ft / "dataset").is_symlink() and (ft / "dataset" / "stats.json").exists()
+    tr.reuse_dataset(run / "dataset", ft)  # idempotent
+    (ft / "init.json").write_text(json.dumps(rec))
+    out = tmp_path / "recipe.json"
+    tr.write_recipe(out, "cpu", 0, ft, {"epochs_completed": 7, "train_seconds": 2800}, "tls-assist train --init x")
+    r = json.loads(out.read_text())
+    assert r["init"]["init_sha256"] == rec["init_sha256"]
+    assert [s["from"] for s in r["stages"]] == ["scratch", str(w.resolve())]
+    assert r["stages"][0]["epochs_completed"] == 25 and r["stages"][1]["epochs_completed"] == 7
+    assert r["stages"][1]["train_args"]["lr0"] == tr.FINETUNE["lr0"]
+    assert r["command"] == "tls-assist train --init x"
+
+
+def test_scratch_run_recipe_has_no_stages(tmp_path):
+    run = _fake_run(tmp_path)
+    out = tmp_path / "r.json"
+    tr.write_recipe(out, "cpu", 0, run, {})
+    r = json.loads(out.read_text())
+    assert "stages" not in r and "init" not in r
+    assert r["command"] == "tls-assist train --preset cpu --seed 0 --run-dir first"
+
+
+def test_reuse_dataset_refuses_other_dataset(tmp_path):
+    a, b = _fake_run(tmp_path, "a"), _fake_run(tmp_path, "b")
+    ft = tmp_path / "ft"
+    tr.reuse_dataset(a / "dataset", ft)
+    with pytest.raises(FileExistsError):
+        tr.reuse_dataset(b / "dataset", ft)
+    with pytest.raises(FileNotFoundError):
+        tr.reuse_dataset(tmp_path / "missing", tmp_path / "ft2")
