@@ -62,6 +62,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("tls_assist.benchmark.cli:main", "speed of the whole pipeline on the three-view rig, vs the paper's models"),
     "eval": ("tls_assist.evaluation.cli:main", "detector metrics, size buckets, latency and targets on a YOLO dataset"),
     "report": ("tls_assist.report.cli:main", "tables from CARLA leaderboard result files"),
+    "sim": ("tls_assist.sim.cli:main", "closed-loop test bed on MetaDrive: setup, routes, run, bench"),
     "serve": ("tls_assist.integrations.service:serve_main", "local service for agents in other Python environments"),
     "train": ("tls_assist.training.train:main", "build the dataset and train a detector (needs the [train] extra)"),
 }

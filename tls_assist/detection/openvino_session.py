@@ -7,6 +7,7 @@ forces full precision, as a CPU without AMX / AVX512-BF16 runs anyway.
 from __future__ import annotations
 
 import os
+from types import SimpleNamespace
 from typing import Any, Mapping
 
 import numpy as np
@@ -42,6 +43,10 @@ class OpenVinoSession:
     def get_providers(self) -> list[str]:
         """Like onnxruntime's: what runs the model, for reports."""
         return [f"OpenVINO CPU (precision {self.precision})"]
+
+    def get_session_options(self) -> SimpleNamespace:
+        """Like onnxruntime's, for reports: the thread setting (0 = OpenVINO chooses)."""
+        return SimpleNamespace(intra_op_num_threads=int(self.config.get("INFERENCE_NUM_THREADS", 0)))
 
     def _request(self, shape: tuple[int, ...]):
         request = self._requests.get(shape)
