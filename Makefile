@@ -17,7 +17,10 @@ demo: $(BIN)/.installed
 	$(BIN)/tls-assist run examples/carla --save-vis runs/demo
 	@echo "annotated frames: runs/demo/" >&2
 
+# The closed-loop tests need MetaDrive; `tls-assist sim setup` installs it offline (a no-op when done). If it
+# cannot (no EGL, no apt), tests/sim skip with the reason and the rest of the suite still runs.
 test: $(BIN)/.installed
+	$(BIN)/tls-assist sim setup || echo "tls-assist sim setup failed: the closed-loop tests will be skipped" >&2
 	$(BIN)/python -m pytest -q
 
 clean:
