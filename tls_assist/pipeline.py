@@ -127,10 +127,11 @@ class Pipeline:
 
     def _detect(self, image: np.ndarray, clock: _Clock) -> list[Detection]:
         seen: dict[int, list[Detection]] = {}
+        fused = len({id(d) for d in self.detectors.values()}) == 1  # one model for lights and signs
         for family, detector in self.detectors.items():
             if id(detector) not in seen:
                 seen[id(detector)] = detector.detect(image)
-                clock.lap("detection" if len(set(map(id, self.detectors.values()))) == 1 else f"{family}_detection")
+                clock.lap("detection" if fused else f"{family}_detection")
         return [d for found in seen.values() for d in found]
 
     def decide(self, detections: Sequence[Detection], image_size: tuple[int, int], view: str = VIEW_SINGLE,
