@@ -122,6 +122,14 @@ def test_compare_with_baseline():
     assert c["long"]["RC"] == pytest.approx(0.0)
 
 
+def test_overall_is_not_compared_against_a_baseline_of_other_tracks():
+    baseline = {"tiny": files("baseline_tiny_r1", "baseline_tiny_r2")}
+    c = compare(summarize("m", method_files()), summarize("b", baseline))
+    assert c["overall"] is None  # 3 tracks against 1: totals are not comparable
+    assert c["tiny"]["infractions"]["red_light"] == pytest.approx((4 / 3 - 2.5) / 2.5 * 100)
+    assert c["short"] is None and c["long"] is None
+
+
 def test_bad_files_are_skipped_and_the_rest_reported():
     inputs = method_files()
     inputs["long"] = inputs["long"] + files("bad_unfinished", "bad_missing_records", "bad_missing_score")

@@ -271,11 +271,12 @@ def relative_change(value: float, base: float) -> float | None:
 
 
 def compare(method: MethodSummary, baseline: MethodSummary) -> dict[str, dict[str, Any] | None]:
-    """Per scope: relative change of DS, RC, IS and of each infraction type (``None`` where either side lacks it)."""
+    """Per scope: relative change of DS, RC, IS and of each infraction type (``None`` where either side lacks it,
+    and for Overall when the two cover different tracks, whose totals would not be comparable)."""
     out: dict[str, dict[str, Any] | None] = {}
     for scope in SCOPES:
         m, b = method.scopes.get(scope), baseline.scopes.get(scope)
-        if m is None or b is None:
+        if m is None or b is None or sorted(m.tracks_included) != sorted(b.tracks_included):
             out[scope] = None
             continue
         out[scope] = {n: relative_change(m.score(n), b.score(n)) for n in SCORES}
