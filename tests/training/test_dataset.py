@@ -92,6 +92,20 @@ def test_build_is_deterministic(small_builds):
 
 
 @needs_data
+def test_val_frames_record_the_origin_of_every_label(small_builds):
+    a, _, _, _ = small_builds
+    labels = sorted((a / "labels" / "val").glob("*.txt"))
+    assert labels
+    for label in labels:
+        origins = (a / "origins" / "val" / label.name).read_text().split()
+        lines = label.read_text().splitlines()
+        assert len(origins) == len(lines)
+        for line, origin in zip(lines, origins):
+            is_sign = ALL_CLASSES[int(line.split()[0])] in ("stop", "yield", "speed_30", "speed_60", "speed_90")
+            assert origin in ({"icon", "gtsrb"} if is_sign else {"carla"})
+
+
+@needs_data
 def test_build_layout_and_split_hygiene(small_builds):
     a, _, stats, _ = small_builds
     for y in ("data.yaml", "data_full.yaml"):

@@ -216,10 +216,14 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
         stems = stems[:limit_frames] + [s for s in stems if s.startswith(VAL_TOWNS)][: max(1, limit_frames // 4)]
         stems = sorted(set(stems))
 
-    def save(split: str, name: str, img: np.ndarray, boxes: Sequence, origins: dict | None = None) -> None:
+    def save(split: str, name: str, img: np.ndarray, boxes: Sequence, origins: Sequence[str] | None = None) -> None:
         cv2.imwrite(str(tmp / "images" / split / f"{name}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
         h, w = img.shape[:2]
         (tmp / "labels" / split / f"{name}.txt").write_text(_yolo_lines(boxes, w, h))
+        if origins is not None:  # one token per label line, so evaluation can score icon and GTSRB signs apart
+            folder = tmp / "origins" / split
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / f"{name}.txt").write_text("".join(f"{o}\n" for o in origins))
         img_counts[split] += 1
         if not boxes:
             neg_counts[split] += 1
@@ -243,7 +247,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
             boxes = fr.boxes + [(p.cls, p.box) for p in placed]
             for p in placed:
                 origin_counts["val"][p.origin] += 1
-            save("val", stem, img, boxes)
+            save("val", stem, img, boxes, origins=["carla"] * len(fr.boxes) + [p.origin for p in placed])
             for k in range(cfg.val_tiles_per_frame):
                 size = cfg.tile / pick_scale()
                 win = (_object_window(rng, boxes[int(rng.integers(len(boxes)))][1], W, H, size) if boxes
