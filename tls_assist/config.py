@@ -88,6 +88,9 @@ class DetectionConfig:
     backend: str = param(
         "onnxruntime", "inference engine; openvino needs the [openvino] extra", ("onnxruntime", "openvino")
     )
+    provider: str = param(
+        "CPUExecutionProvider", "onnxruntime execution provider, e.g. CUDAExecutionProvider on a GPU machine"
+    )
     precision: str = param(
         "default", "OpenVINO inference precision (default = bf16 on CPUs with AMX, else f32)", ("default", "f32", "bf16")
     )

@@ -52,6 +52,8 @@ detection:
   sign_model: null  # null = the model shipped in tls_assist/models/
   # inference engine; openvino needs the [openvino] extra (onnxruntime | openvino)
   backend: onnxruntime
+  # onnxruntime execution provider, e.g. CUDAExecutionProvider on a GPU machine
+  provider: CPUExecutionProvider
   # OpenVINO inference precision (default = bf16 on CPUs with AMX, else f32) (default | f32 | bf16)
   precision: default
   # CPU threads of the inference session; 0 lets the backend choose

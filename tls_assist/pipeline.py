@@ -75,7 +75,7 @@ class Pipeline:
         for model, thresholds in wanted.values():
             by_file.setdefault(str(Path(model).resolve()), {}).update(thresholds)
         sessions = {path: OnnxDetector(path, thresholds, det.imgsz, det.nms_iou, det.threads, det.backend,
-                                       det.precision)
+                                       det.precision, det.provider)
                     for path, thresholds in by_file.items()}
         return {family: sessions[str(Path(model).resolve())] for family, (model, _) in wanted.items()}
 

@@ -89,3 +89,9 @@ def test_openvino_backend_agrees_with_onnxruntime(example_frames, precision):
 def test_unknown_backend_is_refused():
     with pytest.raises(ModelError, match="unknown detection backend"):
         OnnxDetector(DEFAULT_MODEL, ALL, backend="tensorflow")
+
+
+def test_an_unavailable_provider_is_refused_with_the_ones_there_are():
+    with pytest.raises(ModelError, match="not available here; available: .*CPUExecutionProvider"):
+        OnnxDetector(DEFAULT_MODEL, ALL, provider="NoSuchExecutionProvider")
+    assert OnnxDetector(DEFAULT_MODEL, ALL).provider == "CPUExecutionProvider"

@@ -17,6 +17,7 @@ Everything is measured, nothing asserted; ``targets`` in the result says which t
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import gc
 import os
@@ -112,22 +113,6 @@ def _unique(detectors: Mapping[str, Any]) -> list[tuple[str, Any]]:
         if id(det) not in seen:
             seen[id(det)] = ("+".join(f for f, d in detectors.items() if d is det), det)
     return list(seen.values())
-
-
-def use_provider(detectors: Mapping[str, Any], provider: str, threads: int = 0) -> None:
-    """Move each OnnxDetector onto another onnxruntime provider (benchmark only: ``OnnxDetector`` itself always
-    uses the CPU provider). Input name, shape handling and decoding stay the same."""
-    import onnxruntime as ort
-
-    for _, det in _unique(detectors):
-        if not isinstance(det, OnnxDetector):
-            continue
-        options = ort.SessionOptions()
-        options.log_severity_level = 3
-        if threads > 0:
-            options.intra_op_num_threads = threads
-        det.session = ort.InferenceSession(str(det.path), options, providers=[provider, "CPUExecutionProvider"])
-        det.provider = det.session.get_providers()[0]
 
 
 class _ConcurrentLights:
@@ -297,9 +282,10 @@ def _phase(label: str, config: PipelineConfig, views: Sequence[ThreeView], frame
            provider: str | None = None, breakdown: bool = False) -> dict[str, Any]:
     gc.collect()
     machine_info.reset_peak_rss()
+    if provider and provider != config.detection.provider:
+        config = copy.deepcopy(config)
+        config.detection.provider = provider
     pipeline = Pipeline(config, detectors=detectors)
-    if provider and provider != "CPUExecutionProvider":
-        use_provider(pipeline.detectors, provider, config.detection.threads)
     if wrap is not None:
         pipeline.detectors = wrap(pipeline.detectors)
     log(f"{label}: {warmup} warm-up + {frames} timed frames")
@@ -507,4 +493,4 @@ def run_benchmark(options: BenchOptions, log: Log = _quiet,
 
 
 __all__ = ["BenchOptions", "run_benchmark", "make_config", "paper_overrides", "concurrent_detectors",
-           "use_provider", "bench_stitching", "run_pipeline", "detector_breakdown", "DEFAULT_MODEL"]
+           "bench_stitching", "run_pipeline", "detector_breakdown", "DEFAULT_MODEL"]

@@ -34,7 +34,7 @@ class OnnxDetector:
 
     def __init__(self, model_path: str | Path, thresholds: Mapping[str, float], imgsz: int = 1280,
                  nms_iou: float = 0.5, threads: int = 0, backend: str = "onnxruntime",
-                 precision: str = "default") -> None:
+                 precision: str = "default", provider: str = "CPUExecutionProvider") -> None:
         import onnxruntime as ort
 
         self.path = Path(model_path)
@@ -45,8 +45,13 @@ class OnnxDetector:
         options.log_severity_level = 3
         if threads > 0:
             options.intra_op_num_threads = threads
+        available = ort.get_available_providers()
+        if provider not in available:
+            raise ModelError(f"onnxruntime provider {provider!r} is not available here; available: "
+                             f"{', '.join(available)} (detection.provider)")
+        providers = [provider] if provider == "CPUExecutionProvider" else [provider, "CPUExecutionProvider"]
         try:
-            self.session = ort.InferenceSession(str(self.path), options, providers=["CPUExecutionProvider"])
+            self.session = ort.InferenceSession(str(self.path), options, providers=providers)
         except Exception as exc:  # onnxruntime raises its own exception types for corrupt files
             raise ModelError(f"model file {self.path} cannot be loaded by onnxruntime ({exc}); it is corrupt or "
                              "not an ONNX model") from None
@@ -75,6 +80,7 @@ class OnnxDetector:
             self.session = OpenVinoSession(str(self.path), precision, threads)
         elif backend != "onnxruntime":
             raise ModelError(f"unknown detection backend {backend!r}; expected onnxruntime or openvino")
+        self.provider = self.session.get_providers()[0]  # what really runs it (onnxruntime may fall back to CPU)
         self._plans: dict[tuple[int, int], LetterboxPlan] = {}
 
     def detect(self, image: np.ndarray) -> list[Detection]:

@@ -20,6 +20,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from tls_assist.benchmark.stats import summary
+
 PANORAMA_HW = (720, 1280)
 
 
@@ -153,9 +155,9 @@ def time_calls(fn: Callable[[], Any], runs: int, warmup: int) -> dict[str, Any]:
         t0 = time.perf_counter()
         fn()
         times.append((time.perf_counter() - t0) * 1000.0)
-    arr = np.asarray(times)
-    return {"median_ms": float(np.median(arr)), "p95_ms": float(np.percentile(arr, 95)),
-            "mean_ms": float(arr.mean()), "min_ms": float(arr.min()), "runs": len(times), "warmup": warmup}
+    stats = summary(times, digits=6)
+    return {"median_ms": stats["p50"], "p95_ms": stats["p95"], "mean_ms": stats["mean"], "min_ms": stats["min"],
+            "runs": len(times), "warmup": warmup}
 
 
 def available_backends() -> tuple[list[str], list[str]]:
@@ -180,17 +182,16 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
                   backend: str = "onnxruntime-cpu"):
     from tls_assist.detection.onnx_detector import OnnxDetector
 
-    engine = "openvino" if backend == "openvino-cpu" else "onnxruntime"
-    det = OnnxDetector(model, thresholds, imgsz=imgsz, nms_iou=nms_iou, threads=threads, backend=engine)
-    if backend == "onnxruntime-cuda":
-        import onnxruntime as ort
-
-        sess = ort.InferenceSession(str(model), providers=["CUDAExecutionProvider", "CPUExecutionProvider"])
-        if sess.get_providers()[0] != "CUDAExecutionProvider":
-            raise RuntimeError("onnxruntime fell back to the CPU")
-        det.session = sess
-    elif backend not in ("onnxruntime-cpu", "openvino-cpu"):
+    engines = {"onnxruntime-cpu": ("onnxruntime", "CPUExecutionProvider"),
+               "onnxruntime-cuda": ("onnxruntime", "CUDAExecutionProvider"),
+               "openvino-cpu": ("openvino", "CPUExecutionProvider")}
+    if backend not in engines:
         raise ValueError(f"unknown backend {backend!r}")
+    engine, provider = engines[backend]
+    det = OnnxDetector(model, thresholds, imgsz=imgsz, nms_iou=nms_iou, threads=threads, backend=engine,
+                       provider=provider)
+    if engine == "onnxruntime" and det.provider != provider:
+        raise RuntimeError("onnxruntime fell back to the CPU")
     return det
 
 
