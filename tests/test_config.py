@@ -3,7 +3,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tls_assist.config import DEFAULT_CONFIG_FILE, PipelineConfig, default_yaml, load_config, parameter_table
+from tls_assist.config import (DEFAULT_CONFIG_FILE, DEFAULT_MODEL, INT8_MODEL, PipelineConfig, default_yaml, load_config,
+                               parameter_table)
 from tls_assist.errors import ConfigError
 
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -80,3 +81,20 @@ def test_off_is_a_state_not_a_boolean():
     # YAML 1.1 reads an unquoted off as false; the generated file must quote it
     data = yaml.safe_load(default_yaml())
     assert "off" in data["lights"]["priority"]
+
+
+@pytest.mark.parametrize("backend, provider, model, expected", [
+    ("onnxruntime", "CPUExecutionProvider", "shipped", INT8_MODEL),
+    ("onnxruntime", "CUDAExecutionProvider", "shipped", DEFAULT_MODEL),
+    ("openvino", "CPUExecutionProvider", "shipped", DEFAULT_MODEL),
+    ("onnxruntime", "CPUExecutionProvider", "/some/model.onnx", "/some/model.onnx"),
+])
+def test_shipped_model_resolves_to_the_build_for_the_backend(backend, provider, model, expected):
+    config = load_config(None, {"detection.backend": backend, "detection.provider": provider})
+    assert config.detection.model_file(model) == str(expected)
+
+
+def test_null_model_means_the_shipped_one(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("detection:\n  light_model: null\n")
+    assert load_config(path).detection.light_model == "shipped"

@@ -46,10 +46,10 @@ preprocessing:
       # image height in pixels the camera delivers
       height: 300
 detection:
-  # ONNX model for traffic lights (the shipped fused model by default); a relative path is read from the current directory
-  light_model: null  # null = the model shipped in tls_assist/models/
+  # ONNX model for traffic lights; shipped = the fused model, int8 on onnxruntime's CPU provider, float otherwise; a relative path is read from the current directory
+  light_model: shipped
   # ONNX model for traffic signs; when it is the light model's file it runs once for both; a relative path is read from the current directory
-  sign_model: null  # null = the model shipped in tls_assist/models/
+  sign_model: shipped
   # inference engine; openvino needs the [openvino] extra (onnxruntime | openvino)
   backend: onnxruntime
   # onnxruntime execution provider, e.g. CUDAExecutionProvider on a GPU machine

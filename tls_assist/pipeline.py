@@ -67,9 +67,9 @@ class Pipeline:
         det = self.config.detection
         wanted: dict[str, tuple[str, dict[str, float]]] = {}
         if self.config.lights.enabled:
-            wanted["lights"] = (det.light_model, dict(det.light_conf))
+            wanted["lights"] = (det.model_file(det.light_model), dict(det.light_conf))
         if self.config.signs.enabled:
-            wanted["signs"] = (det.sign_model, dict(det.sign_conf))
+            wanted["signs"] = (det.model_file(det.sign_model), dict(det.sign_conf))
         # One session per distinct model file: a fused model runs once per frame for lights and signs.
         by_file: dict[str, dict[str, float]] = {}
         for model, thresholds in wanted.values():

@@ -35,7 +35,7 @@ from tls_assist.benchmark import machine as machine_info
 from tls_assist.benchmark import paper_models
 from tls_assist.benchmark.frames import SOURCE_FOV_DEG, ThreeView, coverage, example_frames, load_three_views
 from tls_assist.benchmark.stats import summary
-from tls_assist.config import DEFAULT_MODEL, PipelineConfig, load_config
+from tls_assist.config import DEFAULT_MODEL, INT8_MODEL, SHIPPED, PipelineConfig, load_config
 from tls_assist.detection import OnnxDetector
 from tls_assist.detection.yolo_decode import decode_yolo, plan_letterbox
 from tls_assist.errors import ConfigError
@@ -96,8 +96,8 @@ def paper_overrides(paths: Mapping[str, Path]) -> dict[str, Any]:
 
 def _config_facts(config: PipelineConfig) -> dict[str, Any]:
     det, pre = config.detection, config.preprocessing
-    return {"light_model": det.light_model, "sign_model": det.sign_model,
-            "fused": Path(det.light_model).resolve() == Path(det.sign_model).resolve(),
+    light, sign = det.model_file(det.light_model), det.model_file(det.sign_model)
+    return {"light_model": light, "sign_model": sign, "fused": Path(light).resolve() == Path(sign).resolve(),
             "imgsz": det.imgsz, "threads": det.threads, "backend": det.backend,
             "panorama_hw": [pre.output_height, pre.output_width], "horizon_row": pre.horizon_row,
             "projection": pre.projection, "stitcher": pre.stitcher, "colour_order": pre.colour_order,
@@ -303,6 +303,20 @@ def _phase(label: str, config: PipelineConfig, views: Sequence[ThreeView], frame
     return _pub(result)
 
 
+def _float_baseline(options: BenchOptions, base: PipelineConfig, ours: dict[str, Any], views: Sequence[ThreeView],
+                    frames: int, warmup: int, log: Log, provider: str) -> dict[str, Any] | None:
+    """When ours ran the shipped int8 build, the same pipeline with the float build: what quantization buys."""
+    det = base.detection
+    if SHIPPED not in (det.light_model, det.sign_model) or det.model_file(SHIPPED) != str(INT8_MODEL):
+        return None
+    float_overrides = {f"detection.{key}": str(DEFAULT_MODEL) for key in ("light_model", "sign_model")
+                       if getattr(det, key) == SHIPPED}
+    r = _phase("ours, float model", make_config(options, float_overrides), views, frames, warmup, log,
+               provider=provider)
+    return {"int8": _short(ours), "float": _short(r),
+            "speedup": round(r["pipeline_ms"]["p50"] / ours["pipeline_ms"]["p50"], 3)}
+
+
 def _pct(share: float | None) -> str:
     return "?" if share is None else f"{share:.0%}"
 
@@ -432,6 +446,8 @@ def run_benchmark(options: BenchOptions, log: Log = _quiet,
         r = _phase(f"ours {label}", make_config(options, extra), views, vframes, vwarm, log, provider=head)
         variants.append({"variant": label, "overrides": extra, **_short(r)})
     result["variants"] = variants
+    result["quantization"] = _float_baseline(options, base, ours, views, vframes, vwarm, log, head) \
+        if ours_detectors is None else None
 
     # 4. paper
     paper = None
@@ -493,4 +509,4 @@ def run_benchmark(options: BenchOptions, log: Log = _quiet,
 
 
 __all__ = ["BenchOptions", "run_benchmark", "make_config", "paper_overrides", "concurrent_detectors",
-           "bench_stitching", "run_pipeline", "detector_breakdown", "DEFAULT_MODEL"]
+           "bench_stitching", "run_pipeline", "detector_breakdown"]

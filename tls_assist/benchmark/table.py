@@ -179,6 +179,18 @@ def markdown(result: dict[str, Any]) -> str:
                              _f(v["fps"], 2), _f(v["detections_per_frame"], 2), _share(v.get("other_cpu_share"))]))
         out.append("")
 
+    quant = result.get("quantization")
+    if quant:
+        out += ["## Shipped int8 build against the float build (same run)", "",
+                _row(["model", "median ms", "p95 ms", "detection p50 ms", "detections / frame", "other CPU"]),
+                _row(["---"] * 6)]
+        for name in ("int8", "float"):
+            q = quant[name]
+            out.append(_row([name, _f(q["pipeline_ms_p50"]), _f(q["pipeline_ms_p95"]), _f(q["detection_ms_p50"]),
+                             _f(q["detections_per_frame"], 2), _share(q.get("other_cpu_share"))]))
+        out.append(f"\nspeedup of int8 over float (medians): {quant['speedup']:.2f}x")
+        out.append("")
+
     conc = result.get("concurrent")
     if conc:
         out += ["## Light and sign detection concurrently (paper configuration)", "",

@@ -65,6 +65,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("tls_assist.sim.cli:main", "closed-loop test bed on MetaDrive: setup, routes, run, bench"),
     "serve": ("tls_assist.integrations.service:serve_main", "local service for agents in other Python environments"),
     "train": ("tls_assist.training.train:main", "build the dataset and train a detector (needs the [train] extra)"),
+    "quantize": ("tls_assist.training.quantize:main", "speed up an exported model: last-axis DFL softmax + static int8"),
 }
 
 

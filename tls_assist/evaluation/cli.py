@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     if args.latency_runs < 0 or args.limit is not None and args.limit < 1:
         raise InputError("--latency-runs must be >= 0 and --limit >= 1")
     dataset = load_dataset(args.data, args.split, args.names)
-    models = args.model or [det.light_model]
+    models = args.model or [det.model_file(det.light_model)]
     for m in models:
         if not Path(m).is_file():
             hint = "" if args.model else " (the configured detection.light_model; pass --model M.onnx)"

@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from tls_assist.config import DEFAULT_MODEL, MessagesConfig
+from tls_assist.config import SHIPPED, MessagesConfig
 from tls_assist.messages import MessageGenerator
 from tls_assist.types import NONE
 
@@ -94,8 +94,8 @@ class PipelineNotice:
                  extra: dict[str, Any] | None = None) -> None:
         from tls_assist.pipeline import Pipeline
 
-        model = model or str(DEFAULT_MODEL)
-        if not Path(model).exists():
+        model = model or SHIPPED
+        if model != SHIPPED and not Path(model).exists():
             raise FileNotFoundError(f"detector model {model} not found; pass --model FILE (an ONNX detector)")
         merged = {"detection.light_model": model, "detection.sign_model": model, **(extra or {}), **overrides}
         self.pipeline = Pipeline.from_config(config, **merged)

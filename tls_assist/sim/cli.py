@@ -163,11 +163,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(render_markdown(doc))
             return EXIT_OK
         if args.command == "probe":
-            from tls_assist.config import DEFAULT_MODEL
+            from tls_assist.config import SHIPPED
             from tls_assist.sim.probe import probe, render_markdown
 
             dists = [float(x) for x in args.distances.split(",")]
-            result = probe(args.model or str(DEFAULT_MODEL), dists, save_dir=args.save_frames, camera=_camera(args.rig),
+            result = probe(args.model or SHIPPED, dists, save_dir=args.save_frames, camera=_camera(args.rig),
                            say=lambda m: print(m, file=sys.stderr))
             if args.out:
                 with open(args.out, "w") as fh:
