@@ -20,6 +20,7 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 #: The shipped fused model: float (OpenVINO, GPUs) and its static int8 build (onnxruntime on the CPU).
 DEFAULT_MODEL = PACKAGE_DIR / "models" / "tls_detector.onnx"
 INT8_MODEL = PACKAGE_DIR / "models" / "tls_detector_int8.onnx"
+SIGN_CLASSIFIER = PACKAGE_DIR / "models" / "sign_classifier.onnx"
 #: The value of ``detection.light_model`` / ``sign_model`` that picks the shipped build for the backend.
 SHIPPED = "shipped"
 DEFAULT_CONFIG_FILE = PACKAGE_DIR / "default.yaml"
@@ -92,6 +93,10 @@ class DetectionConfig:
     sign_model: str = param(
         SHIPPED, "ONNX model for traffic signs; when it is the light model's file it runs once for both"
     )
+    sign_classifier: str = param(
+        SHIPPED, "second stage that re-labels each detected sign from a crop (digits, background); shipped = "
+        "the shipped classifier, none = the detector's own sign classes"
+    )
     backend: str = param(
         "onnxruntime", "inference engine; openvino needs the [openvino] extra", ("onnxruntime", "openvino")
     )
@@ -120,6 +125,12 @@ class DetectionConfig:
             return model
         int8 = self.backend == "onnxruntime" and self.provider == "CPUExecutionProvider"
         return str(INT8_MODEL if int8 else DEFAULT_MODEL)
+
+    def sign_classifier_file(self) -> str | None:
+        """The crop classifier's file, or None when the second stage is off."""
+        if self.sign_classifier == "none":
+            return None
+        return str(SIGN_CLASSIFIER) if self.sign_classifier == SHIPPED else self.sign_classifier
 
 
 @dataclass

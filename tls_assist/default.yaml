@@ -50,6 +50,8 @@ detection:
   light_model: shipped
   # ONNX model for traffic signs; when it is the light model's file it runs once for both; a relative path is read from the current directory
   sign_model: shipped
+  # second stage that re-labels each detected sign from a crop (digits, background); shipped = the shipped classifier, none = the detector's own sign classes
+  sign_classifier: shipped
   # inference engine; openvino needs the [openvino] extra (onnxruntime | openvino)
   backend: onnxruntime
   # onnxruntime execution provider, e.g. CUDAExecutionProvider on a GPU machine

@@ -13,7 +13,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from tls_assist.config import PipelineConfig, load_config
-from tls_assist.detection import Detector, OnnxDetector
+from tls_assist.detection import CropClassifier, Detector, OnnxDetector, TwoStageDetector
 from tls_assist.errors import InputError, TlsAssistError
 from tls_assist.lights import StateValidator, predict_relevant_state
 from tls_assist.messages import MessageGenerator
@@ -77,7 +77,14 @@ class Pipeline:
         sessions = {path: OnnxDetector(path, thresholds, det.imgsz, det.nms_iou, det.threads, det.backend,
                                        det.precision, det.provider)
                     for path, thresholds in by_file.items()}
-        return {family: sessions[str(Path(model).resolve())] for family, (model, _) in wanted.items()}
+        detectors = {family: sessions[str(Path(model).resolve())] for family, (model, _) in wanted.items()}
+        classifier = det.sign_classifier_file()
+        if "signs" in detectors and classifier is not None:
+            # wrapping the session object keeps a fused model at one run per frame: lights pass through
+            two_stage = TwoStageDetector(detectors["signs"], CropClassifier(classifier, det.threads), det.sign_conf,
+                                         det.nms_iou)
+            detectors = {family: two_stage if d is detectors["signs"] else d for family, d in detectors.items()}
+        return detectors
 
     def warm_up(self, detectors: bool = True) -> None:
         """Pay the one-off costs now, before driving starts: the stitcher's maps for the rig's view sizes and

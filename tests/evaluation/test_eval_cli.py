@@ -70,7 +70,8 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     data, t, counts = labelled
     out = tmp_path / "eval.json"
     rc = main(["--data", str(data), "--model", str(MODEL), "--imgsz", "640", "--conf", repr(t),
-               "--latency-runs", "2", "--latency-warmup", "1", "--json", str(out), "--no-progress"])
+               "--latency-runs", "2", "--latency-warmup", "1", "--json", str(out), "--no-progress",
+               "--contact-sheets", str(tmp_path / "sheets")])
     assert rc == 0
     text = capsys.readouterr().out
     for heading in ("### Models (Table I)", "#### Per class", "#### By object height", "#### Light state confusion",
@@ -91,6 +92,10 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     assert inputs == {"720x1280", "380x640"}
     assert m["panorama_median_ms"] > 0
     assert {t["key"] for t in m["targets"]} >= {"light_ge15_recall", "light_state_accuracy", "latency_720x1280"}
+    sheets = m["contact_sheets"]["sheets"]
+    assert sheets["signs_misses"]["count"] == 1  # the fake yield sign, nothing else
+    assert sum(s["count"] for s in sheets.values()) == 1
+    assert all(Path(s["file"]).is_file() for s in sheets.values())
 
 
 @needs_model

@@ -36,7 +36,7 @@ from tls_assist.benchmark import paper_models
 from tls_assist.benchmark.frames import SOURCE_FOV_DEG, ThreeView, coverage, example_frames, load_three_views
 from tls_assist.benchmark.stats import summary
 from tls_assist.config import DEFAULT_MODEL, INT8_MODEL, SHIPPED, PipelineConfig, load_config
-from tls_assist.detection import OnnxDetector
+from tls_assist.detection import OnnxDetector, TwoStageDetector
 from tls_assist.detection.yolo_decode import decode_yolo, plan_letterbox
 from tls_assist.errors import ConfigError
 from tls_assist.pipeline import Pipeline
@@ -159,6 +159,8 @@ def _detector_facts(detectors: Mapping[str, Any], image_hw: tuple[int, int] | No
                         classes=list(inner.model_classes),
                         provider=getattr(inner, "provider", None) or inner.session.get_providers()[0],
                         threads=inner.session.get_session_options().intra_op_num_threads)
+            if isinstance(det, TwoStageDetector):
+                item["sign_classifier"] = str(det.classifier.path)
             if image_hw is not None:
                 item["input_shape"] = list(plan_letterbox(image_hw, inner.imgsz, inner.fixed_hw).buffer.shape)
         facts.append(item)
@@ -257,7 +259,8 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
     the reused input buffer), inference (session.run), decode (boxes, thresholds, NMS)."""
     out = []
     hw = image.shape[:2]
-    for families, det in _unique(detectors):
+    for families, wrapper in _unique(detectors):
+        det = getattr(wrapper, "inner", wrapper)
         if not isinstance(det, OnnxDetector):
             continue
         plan = plan_letterbox(hw, det.imgsz, det.fixed_hw)
@@ -270,6 +273,10 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
             "decode_ms": _median_ms(lambda _: decode_yolo(output, plan, hw, det.thresholds, det.nms_iou), runs),
             "raw_candidates": int(output.shape[-1]),
         })
+        if isinstance(wrapper, TwoStageDetector):
+            boxes = [d.box for d in det.detect(image) if d.cls in wrapper.classifier.family]
+            out[-1]["classified_boxes"] = len(boxes)
+            out[-1]["classify_ms"] = _median_ms(lambda _: wrapper.classifier.probabilities(image, boxes), runs)
     return out
 
 

@@ -142,11 +142,14 @@ def markdown(result: dict[str, Any]) -> str:
 
     if ours.get("detector_breakdown"):
         out += ["## Detector breakdown (ours, median ms)", "",
-                _row(["model", "input", "letterbox (resize + normalise)", "inference", "decode + NMS"]),
-                _row(["---"] * 5)]
+                _row(["model", "input", "letterbox (resize + normalise)", "inference", "decode + NMS",
+                      "sign crop classifier (crops)"]),
+                _row(["---"] * 6)]
         for b in ours["detector_breakdown"]:
+            classify = (f"{_f(b['classify_ms']['p50'], 2)} ({b['classified_boxes']})" if "classify_ms" in b
+                        else "-")
             out.append(_row([b["families"], _shape(b["input_shape"]), _f(b["letterbox_ms"]["p50"], 2),
-                             _f(b["inference_ms"]["p50"], 2), _f(b["decode_ms"]["p50"], 2)]))
+                             _f(b["inference_ms"]["p50"], 2), _f(b["decode_ms"]["p50"], 2), classify]))
         out.append("")
 
     out += ["## Inference backends (ours)", "",

@@ -65,6 +65,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("tls_assist.sim.cli:main", "closed-loop test bed on MetaDrive: setup, routes, run, bench"),
     "serve": ("tls_assist.integrations.service:serve_main", "local service for agents in other Python environments"),
     "train": ("tls_assist.training.train:main", "build the dataset and train a detector (needs the [train] extra)"),
+    "train-classifier": ("tls_assist.training.crop_classifier:main",
+                         "train the sign crop classifier, the second stage after the detector (needs [train])"),
     "quantize": ("tls_assist.training.quantize:main", "speed up an exported model: last-axis DFL softmax + static int8"),
 }
 

@@ -49,10 +49,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--latency-warmup", type=int, default=5, help="untimed calls before timing")
     p.add_argument("--limit", type=int, help="evaluate only the first N images (quick checks)")
     p.add_argument("--json", metavar="FILE", help="write all results as JSON here ('-' = stdout instead of tables)")
+    p.add_argument("--sign-classifier", metavar="C.onnx|none",
+                   help="crop classifier re-labelling detected signs (default: detection.sign_classifier of the "
+                        "config = the shipped one; none = the detector's own classes)")
+    p.add_argument("--contact-sheets", metavar="DIR",
+                   help="write contact sheets of each model's misses and false alarms (lights, signs) here")
     p.add_argument("--check-targets", action="store_true",
                    help="exit 1 when a target of the first model fails (CI)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     return p
+
+
+def _classifier(arg: str | None, det: Any) -> str | None:
+    path = det.sign_classifier_file() if arg is None else (None if arg == "none" else arg)
+    if path is not None and not Path(path).is_file():
+        hint = " (the configured detection.sign_classifier; pass --sign-classifier none)" if arg is None else ""
+        raise InputError(f"crop classifier {path} not found{hint}")
+    return path
 
 
 def _clean(obj: Any) -> Any:
@@ -101,6 +114,8 @@ def run(args: argparse.Namespace) -> int:
         latency_warmup=args.latency_warmup,
         limit=args.limit,
         progress=not args.no_progress,
+        contact_sheets=args.contact_sheets,
+        sign_classifier=_classifier(args.sign_classifier, det),
     )
     results = _clean(run_eval(models, dataset, settings))
     if args.json == "-":

@@ -179,8 +179,8 @@ def available_backends() -> tuple[list[str], list[str]]:
 
 
 def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float, threads: int,
-                  backend: str = "onnxruntime-cpu"):
-    from tls_assist.detection.onnx_detector import OnnxDetector
+                  backend: str = "onnxruntime-cpu", sign_classifier: str | None = None):
+    from tls_assist.detection import CropClassifier, OnnxDetector, TwoStageDetector
 
     engines = {"onnxruntime-cpu": ("onnxruntime", "CPUExecutionProvider"),
                "onnxruntime-cuda": ("onnxruntime", "CUDAExecutionProvider"),
@@ -192,6 +192,8 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
                        provider=provider)
     if engine == "onnxruntime" and det.provider != provider:
         raise RuntimeError("onnxruntime fell back to the CPU")
+    if sign_classifier:
+        return TwoStageDetector(det, CropClassifier(sign_classifier, threads), thresholds, nms_iou)
     return det
 
 
@@ -208,7 +210,8 @@ def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -
 
 def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float,
                     inputs: Mapping[str, np.ndarray], threads: Sequence[int] = (0,), runs: int = 30,
-                    warmup: int = 5, backends: Sequence[str] | None = None) -> dict[str, Any]:
+                    warmup: int = 5, backends: Sequence[str] | None = None,
+                    sign_classifier: str | None = None) -> dict[str, Any]:
     """Rows {backend, threads, input, median_ms, p95_ms, ...} for each backend x thread setting x input."""
     if backends is None:
         backends, notes = available_backends()
@@ -219,7 +222,7 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
     for backend in backends:
         for n_threads in (threads if backend != "onnxruntime-cuda" else threads[:1]):
             try:
-                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend)
+                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, sign_classifier)
             except Exception as exc:  # a backend that cannot load the model is a note, not a failure
                 notes.append(f"{backend} (threads {n_threads}) skipped: {exc}")
                 break

@@ -11,9 +11,10 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from tls_assist.evaluation import latency as lat
+from tls_assist.evaluation.contact_sheet import write_contact_sheets
 from tls_assist.evaluation.dataset import EvalDataset, map_classes
 from tls_assist.evaluation.metrics import ImageData, check_targets, evaluate, json_ready
-from tls_assist.types import ALL_CLASSES
+from tls_assist.types import ALL_CLASSES, LIGHT_STATES, SIGN_CLASSES
 
 #: Ultralytics' validation settings: every box down to confidence 0.001, at most 300 per image.
 EVAL_MIN_CONF = 0.001
@@ -33,12 +34,15 @@ class EvalSettings:
     latency_warmup: int = 5
     limit: int | None = None
     progress: bool = False
+    contact_sheets: str | None = None  # folder for the error contact sheets of each model (None = none)
+    sign_classifier: str | None = None  # crop classifier re-labelling detected signs (None = detector only)
 
     def to_json(self) -> dict[str, Any]:
         return {"thresholds": self.thresholds, "imgsz": self.imgsz, "nms_iou": self.nms_iou,
                 "threads": self.threads, "min_conf": self.min_conf, "max_det": self.max_det,
                 "ap_method": self.ap_method, "latency_runs": self.latency_runs,
-                "latency_warmup": self.latency_warmup, "limit": self.limit}
+                "latency_warmup": self.latency_warmup, "limit": self.limit,
+                "contact_sheets": self.contact_sheets, "sign_classifier": self.sign_classifier}
 
 
 def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: int = MAX_DET,
@@ -66,18 +70,27 @@ def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: 
 
 def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettings) -> dict[str, Any]:
     """Everything ``tls-assist eval`` reports for one model (JSON-ready)."""
-    from tls_assist.detection.onnx_detector import OnnxDetector
+    from tls_assist.detection import CropClassifier, OnnxDetector, TwoStageDetector
 
     info = lat.model_info(model)
     # one low-confidence run gives AP and (filtered at the operating thresholds) P/R/F1, see metrics
     low = {c: min(settings.min_conf, float(settings.thresholds.get(c, 0.25))) for c in ALL_CLASSES}
     detector = OnnxDetector(model, low, imgsz=settings.imgsz, nms_iou=settings.nms_iou, threads=settings.threads[0])
+    if settings.sign_classifier:
+        detector = TwoStageDetector(detector, CropClassifier(settings.sign_classifier, settings.threads[0]), low,
+                                    settings.nms_iou)
     classes = list(detector.model_classes)
     cmap = map_classes(dataset, classes)
     operating = {c: float(settings.thresholds.get(c, 0.25)) for c in classes}
     images, first, sizes = predict(detector, dataset, cmap.to_model, settings.max_det, settings.limit,
                                    settings.progress)
     report = evaluate(images, classes, operating, settings.ap_method)
+    sheets = None
+    if settings.contact_sheets:
+        samples = dataset.samples[:settings.limit] if settings.limit else dataset.samples
+        groups = {"lights": set(LIGHT_STATES), "signs": set(SIGN_CLASSES)}
+        sheets = write_contact_sheets(Path(settings.contact_sheets), Path(model).stem, samples, images, classes,
+                                      [operating[c] for c in classes], groups)
 
     latency: dict[str, Any] = {"rows": [], "notes": []}
     if settings.latency_runs > 0:
@@ -88,7 +101,8 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
                 inputs[f"{hw[0]}x{hw[1]}"] = first if first is not None and first.shape[:2] == hw else \
                     lat.panorama_from(first, hw)
         latency = lat.measure_latency(model, operating, settings.imgsz, settings.nms_iou, inputs, settings.threads,
-                                      settings.latency_runs, settings.latency_warmup)
+                                      settings.latency_runs, settings.latency_warmup,
+                                      sign_classifier=settings.sign_classifier)
     panorama = [r for r in latency["rows"] if r["backend"] == "onnxruntime-cpu" and r["input"] == "720x1280"]
     pano_ms = panorama[0]["median_ms"] if panorama else None
     targets = check_targets(report, pano_ms)
@@ -103,6 +117,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
         "latency": latency,
         "panorama_median_ms": pano_ms,
         "targets": targets,
+        "contact_sheets": sheets,
     }
 
 

@@ -144,4 +144,9 @@ def render(results: Mapping[str, Any]) -> str:
                   confusion_table(m),
                   "#### Latency (detect(): letterbox + inference + decode + NMS)", latency_table(m),
                   "#### Targets", targets_table(m)]
+        if m.get("contact_sheets"):
+            parts += ["#### Contact sheets of the errors (operating point, largest first)",
+                      "\n".join(f"* {key.replace('_', ' ')}: {e['count']} in `{e['file']}`"
+                                + (f" ({e['confusions']} on an object of another class)" if "confusions" in e else "")
+                                for key, e in m["contact_sheets"]["sheets"].items())]
     return "\n\n".join(parts) + "\n"

@@ -1,0 +1,108 @@
+"""The second stage: crops cut around detections, and detections re-labelled or dropped by the classifier."""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from tls_assist.config import INT8_MODEL, SIGN_CLASSIFIER
+from tls_assist.detection import CropClassifier, OnnxDetector, TwoStageDetector
+from tls_assist.detection.crop_classifier import BACKGROUND, crop_batch
+from tls_assist.errors import ModelError
+from tls_assist.types import ALL_CLASSES, Detection
+
+
+def test_crop_is_centred_on_the_box_with_context():
+    image = np.zeros((100, 200, 3), np.uint8)
+    image[40:60, 90:110] = 255  # a 20 px white square
+    crop = crop_batch(image, [(90, 40, 110, 60)], size=40, context=2.0)[0]
+    assert crop.shape == (3, 40, 40) and crop.dtype == np.float32
+    # context 2: the square fills the middle half of the crop
+    assert crop[:, 12:28, 12:28].min() == pytest.approx(1.0)
+    assert crop[:, :8, :8].max() == 0.0
+
+
+def test_crop_of_a_box_at_the_border_replicates_the_edge():
+    image = np.full((50, 50, 3), 7, np.uint8)
+    crop = crop_batch(image, [(0, 0, 10, 10)], size=20, context=3.0)[0]
+    assert np.allclose(crop, 7 / 255)
+
+
+class FixedClassifier:
+    """Stands in for the ONNX classifier: answers one probability row per box, in order."""
+
+    classes = ["stop", "speed_30", "speed_90", BACKGROUND]
+    family = frozenset(classes[:-1])
+
+    def __init__(self, rows):
+        self.rows = np.array(rows, np.float32)
+
+    def probabilities(self, image, boxes):
+        return self.rows[: len(boxes)]
+
+
+FLOORS = {c: 0.25 for c in ALL_CLASSES}
+
+
+class FixedDetector:
+    class_names = list(ALL_CLASSES)
+
+    def __init__(self, found):
+        self.found = found
+
+    def detect(self, image):
+        return list(self.found)
+
+
+@pytest.mark.parametrize("det, probs, expected", [
+    # relabelled, scored with the geometric mean of the two confidences
+    (Detection("speed_30", 0.64, (0, 0, 20, 20)), [0, 0, 1.0, 0], [("speed_90", 0.8)]),
+    # kept as is when the classifier agrees
+    (Detection("stop", 0.81, (0, 0, 20, 20)), [1.0, 0, 0, 0], [("stop", 0.9)]),
+    # dropped as background
+    (Detection("stop", 0.9, (0, 0, 20, 20)), [0.1, 0, 0, 0.9], []),
+    # dropped when the combined confidence falls below the class threshold
+    (Detection("speed_30", 0.3, (0, 0, 20, 20)), [0, 0.2, 0, 0], []),
+    # lights are not the classifier's business
+    (Detection("red", 0.5, (0, 0, 8, 20)), [0, 0, 0, 1.0], [("red", 0.5)]),
+])
+def test_two_stage_relabels_drops_and_passes(det, probs, expected):
+    two = TwoStageDetector(FixedDetector([det]), FixedClassifier([probs]), FLOORS)
+    got = two.detect(np.zeros((32, 32, 3), np.uint8))
+    assert [(d.cls, round(d.conf, 3)) for d in got] == [(c, pytest.approx(p)) for c, p in expected]
+
+
+def test_two_boxes_of_one_sign_merge_after_relabelling():
+    found = [Detection("speed_30", 0.5, (0, 0, 20, 20)), Detection("speed_90", 0.4, (1, 0, 21, 20))]
+    two = TwoStageDetector(FixedDetector(found), FixedClassifier([[0, 0, 1, 0], [0, 0, 1, 0]]), FLOORS)
+    got = two.detect(np.zeros((32, 32, 3), np.uint8))
+    assert [(d.cls, d.box) for d in got] == [("speed_90", (0, 0, 20, 20))]
+    assert got[0].conf == pytest.approx(math.sqrt(0.5))
+
+
+def test_missing_or_foreign_classifier_files_are_model_errors(tmp_path):
+    with pytest.raises(ModelError, match="not found"):
+        CropClassifier(tmp_path / "none.onnx")
+    broken = tmp_path / "broken.onnx"
+    broken.write_bytes(b"not onnx")
+    with pytest.raises(ModelError, match="cannot be loaded"):
+        CropClassifier(broken)
+    with pytest.raises(ModelError, match="metadata"):
+        CropClassifier(INT8_MODEL)  # a detector, not a classifier
+
+
+def test_shipped_classifier_on_real_frames(example_frames):
+    classifier = CropClassifier(SIGN_CLASSIFIER)
+    assert BACKGROUND in classifier.classes and classifier.family <= set(ALL_CLASSES)
+    detector = OnnxDetector(INT8_MODEL, {c: 0.25 for c in ALL_CLASSES}, imgsz=640)
+    two = TwoStageDetector(detector, classifier, {c: 0.25 for c in ALL_CLASSES})
+    for path in example_frames[:4]:
+        image = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+        plain, refined = detector.detect(image), two.detect(image)
+        lights = [d for d in plain if d.is_light]
+        assert [d for d in refined if d.is_light] == lights
+        assert len([d for d in refined if d.is_sign]) <= len([d for d in plain if d.is_sign])
+        probs = classifier.probabilities(image, [d.box for d in plain])
+        assert probs.shape == (len(plain), len(classifier.classes))
+        np.testing.assert_allclose(probs.sum(axis=1), 1.0, atol=1e-4)

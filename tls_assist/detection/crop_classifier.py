@@ -1,0 +1,122 @@
+"""Second stage: re-classify each detected sign from a crop of the frame (a detector + classifier split, as
+Autoware does for traffic lights).
+
+The fused detector localises signs well but, trained from scratch on little data, confuses the digits of speed
+limits (a 30 read as 90 at 80 px) and fires on red patches of walls. A small classifier that sees only the
+sign, at a fixed resolution, with a ``background`` class, settles both: each detection of the classifier's
+family is relabelled with the classifier's class (or dropped as background) and scored with the geometric mean
+of the two confidences. The classifier's ONNX metadata carries its class names, crop size and context.
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import cv2
+import numpy as np
+
+from tls_assist.errors import ModelError
+from tls_assist.types import ALL_CLASSES, Detection, iou
+
+BACKGROUND = "background"
+
+
+def crop_batch(image: np.ndarray, boxes: Sequence[Sequence[float]], size: int, context: float) -> np.ndarray:
+    """(N, 3, size, size) float32 in [0, 1]: a square around each box, ``context`` times its longer side,
+    edges replicated where it leaves the image. The same function cuts the training crops."""
+    out = np.empty((len(boxes), 3, size, size), np.float32)
+    for i, (x1, y1, x2, y2) in enumerate(boxes):
+        side = max(x2 - x1, y2 - y1, 1.0) * context
+        scale = size / side
+        cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
+        m = np.array([[scale, 0, size / 2 - scale * cx], [0, scale, size / 2 - scale * cy]], np.float32)
+        crop = cv2.warpAffine(image, m, (size, size), flags=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_REPLICATE)
+        out[i] = crop.transpose(2, 0, 1) * np.float32(1 / 255)
+    return out
+
+
+class CropClassifier:
+    """An ONNX image classifier over crops: input (N, 3, S, S) RGB in [0, 1], output (N, K) probabilities."""
+
+    def __init__(self, model_path: str | Path, threads: int = 0) -> None:
+        import onnxruntime as ort
+
+        self.path = Path(model_path)
+        if not self.path.is_file():
+            raise ModelError(f"crop classifier {self.path} not found; point detection.sign_classifier at an ONNX "
+                             "file, set it to none, or reinstall tls-assist to restore the shipped one")
+        options = ort.SessionOptions()
+        options.log_severity_level = 3
+        if threads > 0:
+            options.intra_op_num_threads = threads
+        try:
+            self.session = ort.InferenceSession(str(self.path), options, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime's own exception types for corrupt files
+            raise ModelError(f"crop classifier {self.path} cannot be loaded by onnxruntime ({exc})") from None
+        meta = self.session.get_modelmeta().custom_metadata_map
+        try:
+            self.classes = [str(c) for c in ast.literal_eval(meta["names"])]
+            self.size = int(meta["imgsz"])
+            self.context = float(meta["context"])
+        except (KeyError, ValueError, SyntaxError):
+            raise ModelError(f"crop classifier {self.path} lacks the names / imgsz / context metadata that "
+                             "`tls-assist train-classifier` writes") from None
+        unknown = [c for c in self.classes if c not in ALL_CLASSES and c != BACKGROUND]
+        if unknown:
+            raise ModelError(f"crop classifier {self.path} has classes tls-assist does not know: {unknown}")
+        #: the detector classes this classifier decides between
+        self.family = frozenset(c for c in self.classes if c != BACKGROUND)
+        self.input_name = self.session.get_inputs()[0].name
+
+    def probabilities(self, image: np.ndarray, boxes: Sequence[Sequence[float]]) -> np.ndarray:
+        if not len(boxes):
+            return np.zeros((0, len(self.classes)), np.float32)
+        return self.session.run(None, {self.input_name: crop_batch(image, boxes, self.size, self.context)})[0]
+
+
+class TwoStageDetector:
+    """A detector whose detections of the classifier's family are relabelled (or dropped) by the classifier;
+    everything else passes through unchanged. Same interface as the detector it wraps."""
+
+    def __init__(self, detector, classifier: CropClassifier, thresholds: Mapping[str, float],
+                 nms_iou: float = 0.5) -> None:
+        """``thresholds``: the confidence floor of each class after re-labelling (classes absent: dropped)."""
+        self.inner = detector
+        self.classifier = classifier
+        self.nms_iou = nms_iou
+        self.class_names = detector.class_names
+        self._floor = {c: float(thresholds.get(c, math.inf)) for c in classifier.family}
+
+    def __getattr__(self, name: str):  # session facts (provider, input shape) of the wrapped detector
+        return getattr(self.inner, name)
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        found = self.inner.detect(image)
+        family = [d for d in found if d.cls in self.classifier.family]
+        if not family:
+            return found
+        probs = self.classifier.probabilities(image, [d.box for d in family])
+        relabelled = []
+        for d, p in zip(family, probs):
+            k = int(np.argmax(p))
+            name = self.classifier.classes[k]
+            if name == BACKGROUND:
+                continue
+            conf = math.sqrt(d.conf * float(p[k]))
+            if conf >= self._floor[name]:
+                relabelled.append(Detection(name, min(conf, 1.0), d.box))
+        kept = _nms(relabelled, self.nms_iou)
+        return sorted([d for d in found if d.cls not in self.classifier.family] + kept, key=lambda d: -d.conf)
+
+
+def _nms(detections: list[Detection], threshold: float) -> list[Detection]:
+    """Per-class greedy NMS: two boxes of a sign the detector gave two classes may now share one."""
+    kept: list[Detection] = []
+    for d in sorted(detections, key=lambda d: -d.conf):
+        if all(k.cls != d.cls or iou(k.box, d.box) <= threshold for k in kept):
+            kept.append(d)
+    return kept

@@ -1,0 +1,267 @@
+"""Train the sign crop classifier of :mod:`tls_assist.detection.crop_classifier` (torch, CPU, minutes).
+
+Usage (the training venv: torch and onnx)::
+
+    tls-assist train-classifier --dataset runs/tls_cpu/dataset --detector tls_assist/models/tls_detector_int8.onnx
+
+Crops come from a dataset written by the dataset builder (``images/train`` for training, ``images/val`` = the
+held-out town with held-out GTSRB tracks for the report), all cut by the same ``crop_batch`` the pipeline uses:
+
+* every labelled sign, several times with the box jittered as much as the detector's boxes are off;
+* ``background``: the detector's own sign false alarms on those images (hard negatives: red patches, other
+  signs, lamps), labelled traffic lights, and random boxes away from any sign.
+
+Augmentation imitates what the detector hands over at run time: small signs upscaled (random down-then-up
+sampling), blur, brightness / contrast / colour shifts, slight rotation; never a mirror (digits and the yield
+triangle are not symmetric). The last epoch is kept (no selection on the held-out set).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from tls_assist.detection.crop_classifier import BACKGROUND, crop_batch
+from tls_assist.errors import ModelError
+from tls_assist.types import ALL_CLASSES, LIGHT_STATES, SIGN_CLASSES, iou
+
+CLASSES: tuple[str, ...] = SIGN_CLASSES + (BACKGROUND,)
+CROP_SIZE = 40
+CONTEXT = 1.25  # crop side = 1.25 x the box's longer side: the sign's rim and a little of what surrounds it
+JITTER = 0.12  # centre shift and scale change, as a share of the box side
+POSITIVE_COPIES = 4
+RECIPE = {"crop_size": CROP_SIZE, "context": CONTEXT, "jitter": JITTER, "positive_copies": POSITIVE_COPIES,
+          "epochs": 14, "batch": 128, "lr": 2e-3, "weight_decay": 1e-4, "hard_negative_conf": 0.05,
+          "random_backgrounds_per_image": 1}
+
+
+def _read_labels(path: Path, w: int, h: int) -> list[tuple[str, tuple[float, float, float, float]]]:
+    out = []
+    if path.is_file():
+        for line in path.read_text().split("\n"):
+            parts = line.split()
+            if len(parts) == 5 and 0 <= int(parts[0]) < len(ALL_CLASSES):
+                xc, yc, bw, bh = (float(v) for v in parts[1:])
+                out.append((ALL_CLASSES[int(parts[0])],
+                            ((xc - bw / 2) * w, (yc - bh / 2) * h, (xc + bw / 2) * w, (yc + bh / 2) * h)))
+    return out
+
+
+def _jitter(box, rng: np.random.Generator, amount: float):
+    x1, y1, x2, y2 = box
+    side = max(x2 - x1, y2 - y1)
+    dx, dy = rng.uniform(-amount, amount, 2) * side
+    s = math.exp(rng.uniform(-amount, amount))
+    cx, cy, hw, hh = (x1 + x2) / 2 + dx, (y1 + y2) / 2 + dy, (x2 - x1) * s / 2, (y2 - y1) * s / 2
+    return (cx - hw, cy - hh, cx + hw, cy + hh)
+
+
+def collect_crops(images_dir: Path, labels_dir: Path, detector, rng: np.random.Generator, copies: int,
+                  jitter: float) -> tuple[np.ndarray, np.ndarray, dict]:
+    """(N, 3, S, S) float16 crops, (N,) class indices into :data:`CLASSES`, and counts of where they came from."""
+    crops, labels = [], []
+    counts = {"sign": 0, "hard_negative": 0, "light": 0, "random": 0}
+    files = sorted(p for p in images_dir.iterdir() if p.suffix.lower() in (".jpg", ".png"))
+    if not files:
+        raise ModelError(f"no images in {images_dir}")
+    for path in files:
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            continue
+        image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        h, w = image.shape[:2]
+        gt = _read_labels(labels_dir / f"{path.stem}.txt", w, h)
+        signs = [(c, b) for c, b in gt if c in SIGN_CLASSES]
+        boxes, cls = [], []
+        for name, box in signs:
+            for k in range(copies):
+                boxes.append(box if k == 0 else _jitter(box, rng, jitter))
+                cls.append(CLASSES.index(name))
+                counts["sign"] += 1
+        for name, box in gt:
+            if name in LIGHT_STATES:
+                boxes.append(box)
+                cls.append(CLASSES.index(BACKGROUND))
+                counts["light"] += 1
+        if detector is not None:
+            for d in detector.detect(image):
+                if d.cls in SIGN_CLASSES and all(iou(d.box, b) < 0.2 for _, b in signs):
+                    boxes.append(d.box)
+                    cls.append(CLASSES.index(BACKGROUND))
+                    counts["hard_negative"] += 1
+        for _ in range(RECIPE["random_backgrounds_per_image"]):
+            side = float(rng.uniform(10, min(80, h / 2, w / 2)))
+            x, y = float(rng.uniform(0, w - side)), float(rng.uniform(0, h - side))
+            box = (x, y, x + side, y + side)
+            if all(iou(box, b) < 0.05 for _, b in signs):
+                boxes.append(box)
+                cls.append(CLASSES.index(BACKGROUND))
+                counts["random"] += 1
+        if boxes:
+            crops.append(crop_batch(image, boxes, CROP_SIZE, CONTEXT).astype(np.float16))
+            labels.extend(cls)
+    return np.concatenate(crops), np.array(labels, np.int64), counts
+
+
+def build_net(n_classes: int):
+    import torch.nn as nn
+
+    def block(cin: int, cout: int) -> list:
+        return [nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)]
+
+    return nn.Sequential(*block(3, 24), *block(24, 24), nn.MaxPool2d(2), *block(24, 48), *block(48, 48),
+                         nn.MaxPool2d(2), *block(48, 96), *block(96, 96), nn.MaxPool2d(2), *block(96, 128),
+                         nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Dropout(0.2), nn.Linear(128, n_classes))
+
+
+def augment(x, generator):
+    """Batch augmentation on (B, 3, S, S) tensors in [0, 1] (see the module docstring)."""
+    import torch
+    import torch.nn.functional as F
+
+    b, _, s, _ = x.shape
+    small = torch.rand(b, generator=generator) < 0.5
+    if small.any():  # a sign of 10-30 px upscaled to the crop size, as the detector's small boxes are
+        side = int(torch.randint(10, 30, (1,), generator=generator))
+        x[small] = F.interpolate(F.interpolate(x[small], size=side, mode="area"), size=s, mode="bilinear",
+                                 align_corners=False)
+    blur = torch.rand(b, generator=generator) < 0.2
+    if blur.any():
+        x[blur] = F.avg_pool2d(x[blur], 3, stride=1, padding=1, count_include_pad=False)
+    angle = (torch.rand(b, generator=generator) - 0.5) * math.radians(20)
+    cos, sin = torch.cos(angle), torch.sin(angle)
+    theta = torch.stack([torch.stack([cos, -sin, torch.zeros(b)], 1), torch.stack([sin, cos, torch.zeros(b)], 1)], 1)
+    x = F.grid_sample(x, F.affine_grid(theta, list(x.shape), align_corners=False), padding_mode="border",
+                      align_corners=False)
+    gain = 1 + (torch.rand(b, 3, 1, 1, generator=generator) - 0.5) * 0.3
+    bright = 1 + (torch.rand(b, 1, 1, 1, generator=generator) - 0.5) * 0.6
+    mean = x.mean(dim=(1, 2, 3), keepdim=True)
+    contrast = 1 + (torch.rand(b, 1, 1, 1, generator=generator) - 0.5) * 0.6
+    x = ((x - mean) * contrast + mean) * gain * bright
+    return (x + torch.randn(x.shape, generator=generator) * 0.02).clamp(0, 1)
+
+
+def train(x: np.ndarray, y: np.ndarray, seed: int, epochs: int, threads: int, log=print):
+    import torch
+
+    torch.manual_seed(seed)
+    torch.set_num_threads(threads)
+    generator = torch.Generator().manual_seed(seed)
+    net = build_net(len(CLASSES))
+    opt = torch.optim.AdamW(net.parameters(), lr=RECIPE["lr"], weight_decay=RECIPE["weight_decay"])
+    steps = epochs * math.ceil(len(x) / RECIPE["batch"])
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=RECIPE["lr"], total_steps=steps, pct_start=0.15)
+    # classes are unbalanced (background dominates): weight the loss by inverse frequency
+    freq = np.bincount(y, minlength=len(CLASSES)).astype(np.float64)
+    weights = torch.tensor((freq.sum() / np.maximum(freq, 1) / len(CLASSES)) ** 0.5, dtype=torch.float32)
+    loss_fn = torch.nn.CrossEntropyLoss(weight=weights, label_smoothing=0.05)
+    xt, yt = torch.from_numpy(x), torch.from_numpy(y)
+    for epoch in range(epochs):
+        net.train()
+        order = torch.randperm(len(xt), generator=generator)
+        total, correct, t0 = 0.0, 0, time.time()
+        for i in range(0, len(order), RECIPE["batch"]):
+            idx = order[i:i + RECIPE["batch"]]
+            xb = augment(xt[idx].float(), generator)
+            out = net(xb)
+            loss = loss_fn(out, yt[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += float(loss) * len(idx)
+            correct += int((out.argmax(1) == yt[idx]).sum())
+        log(f"epoch {epoch + 1}/{epochs}: loss {total / len(xt):.4f}, train accuracy {correct / len(xt):.4f} "
+            f"({time.time() - t0:.0f} s)")
+    return net.eval()
+
+
+def predict(net, x: np.ndarray) -> np.ndarray:
+    import torch
+
+    with torch.no_grad():
+        return np.concatenate([net(torch.from_numpy(x[i:i + 512]).float()).argmax(1).numpy()
+                               for i in range(0, len(x), 512)]) if len(x) else np.zeros(0, np.int64)
+
+
+def confusion(y_true: np.ndarray, y_pred: np.ndarray) -> dict:
+    m = np.zeros((len(CLASSES), len(CLASSES)), np.int64)
+    np.add.at(m, (y_true, y_pred), 1)
+    per_class = {c: {"n": int(m[i].sum()), "recall": round(float(m[i, i] / m[i].sum()), 4) if m[i].sum() else None}
+                 for i, c in enumerate(CLASSES)}
+    return {"accuracy": round(float(np.trace(m) / max(1, m.sum())), 4), "per_class": per_class,
+            "matrix": {"rows_true_cols_pred": list(CLASSES), "counts": m.tolist()}}
+
+
+def export(net, out: Path) -> None:
+    import onnx
+    import torch
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    model = torch.nn.Sequential(net, torch.nn.Softmax(dim=1)).eval()
+    dummy = torch.zeros(1, 3, CROP_SIZE, CROP_SIZE)
+    torch.onnx.export(model, (dummy,), str(out), input_names=["crops"], output_names=["probs"], opset_version=17,
+                      dynamic_axes={"crops": {0: "n"}, "probs": {0: "n"}}, dynamo=False)
+    proto = onnx.load(str(out))
+    for key, value in {"names": repr(list(CLASSES)), "imgsz": str(CROP_SIZE), "context": str(CONTEXT),
+                       "description": "tls-assist sign crop classifier (tls-assist train-classifier)"}.items():
+        proto.metadata_props.add(key=key, value=value)
+    onnx.save(proto, str(out))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from tls_assist.config import INT8_MODEL, PACKAGE_DIR
+
+    ap = argparse.ArgumentParser(prog="tls-assist train-classifier", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--dataset", type=Path, required=True, help="a dataset written by the builder (images/, labels/)")
+    ap.add_argument("--detector", type=Path, default=INT8_MODEL,
+                    help="detector whose sign false alarms become hard negatives (default: the shipped int8 build)")
+    ap.add_argument("--out", type=Path, default=PACKAGE_DIR / "models" / "sign_classifier.onnx")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--epochs", type=int, default=RECIPE["epochs"])
+    ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    ap.add_argument("--report", type=Path, default=None, help="recipe and held-out accuracy as JSON "
+                                                               "(default: <out stem>.json beside the model)")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    a = build_parser().parse_args(list(argv) if argv is not None else None)
+    from tls_assist.detection.onnx_detector import OnnxDetector
+
+    for split in ("train", "val"):
+        if not (a.dataset / "images" / split).is_dir():
+            raise ModelError(f"{a.dataset} has no images/{split}; pass a dataset written by `tls-assist train`")
+    detector = OnnxDetector(a.detector, {c: RECIPE["hard_negative_conf"] for c in SIGN_CLASSES}, imgsz=640,
+                            threads=a.threads) if a.detector else None
+    rng = np.random.default_rng(a.seed)
+    t0 = time.time()
+    data = {s: collect_crops(a.dataset / "images" / s, a.dataset / "labels" / s, detector, rng,
+                             POSITIVE_COPIES if s == "train" else 1, JITTER if s == "train" else 0.0)
+            for s in ("train", "val")}
+    print(f"crops: train {len(data['train'][1])} {data['train'][2]}, val {len(data['val'][1])} {data['val'][2]} "
+          f"({time.time() - t0:.0f} s)", flush=True)
+    net = train(data["train"][0], data["train"][1], a.seed, a.epochs, a.threads, log=lambda m: print(m, flush=True))
+    report = {"recipe": {**RECIPE, "epochs": a.epochs, "seed": a.seed, "classes": list(CLASSES),
+                         "dataset": str(a.dataset), "detector": str(a.detector)},
+              "crops": {s: {"n": int(len(d[1])), **d[2]} for s, d in data.items()},
+              "val": confusion(data["val"][1], predict(net, data["val"][0])),
+              "train_seconds": round(time.time() - t0)}
+    export(net, a.out)
+    report_path = a.report or a.out.with_suffix(".json")
+    report_path.write_text(json.dumps(report, indent=2) + "\n")
+    print(json.dumps(report["val"], indent=1))
+    print(f"wrote {a.out} and {report_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
