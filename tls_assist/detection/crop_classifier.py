@@ -43,20 +43,13 @@ class CropClassifier:
     """An ONNX image classifier over crops: input (N, 3, S, S) RGB in [0, 1], output (N, K) probabilities."""
 
     def __init__(self, model_path: str | Path, threads: int = 0) -> None:
-        import onnxruntime as ort
+        from tls_assist.detection.onnx_detector import open_session
 
         self.path = Path(model_path)
         if not self.path.is_file():
             raise ModelError(f"crop classifier {self.path} not found; point detection.sign_classifier at an ONNX "
                              "file, set it to none, or reinstall tls-assist to restore the shipped one")
-        options = ort.SessionOptions()
-        options.log_severity_level = 3
-        if threads > 0:
-            options.intra_op_num_threads = threads
-        try:
-            self.session = ort.InferenceSession(str(self.path), options, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime's own exception types for corrupt files
-            raise ModelError(f"crop classifier {self.path} cannot be loaded by onnxruntime ({exc})") from None
+        self.session = open_session(self.path, threads, ["CPUExecutionProvider"], "crop classifier")
         meta = self.session.get_modelmeta().custom_metadata_map
         try:
             self.classes = [str(c) for c in ast.literal_eval(meta["names"])]

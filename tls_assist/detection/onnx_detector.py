@@ -28,6 +28,22 @@ def read_class_names(metadata: Mapping[str, str], path: Path) -> list[str]:
     return [str(n) for n in names]
 
 
+def open_session(path: Path, threads: int, providers: list[str], what: str):
+    """An onnxruntime session, quiet, with ``threads`` intra-op threads (0 = its choice); a file onnxruntime
+    cannot read is a ModelError naming ``what`` it was meant to be."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.log_severity_level = 3
+    if threads > 0:
+        options.intra_op_num_threads = threads
+    try:
+        return ort.InferenceSession(str(path), options, providers=providers)
+    except Exception as exc:  # onnxruntime raises its own exception types for corrupt files
+        raise ModelError(f"{what} {path} cannot be loaded by onnxruntime ({exc}); it is corrupt or not an ONNX "
+                         "model") from None
+
+
 class OnnxDetector:
     """A YOLO detector on ONNX Runtime (CPU). ``thresholds`` maps class name -> confidence floor; classes absent
     from it are never reported, so one fused model can serve as the light detector and the sign detector."""
@@ -41,20 +57,12 @@ class OnnxDetector:
         if not self.path.is_file():
             raise ModelError(f"model file {self.path} not found; point detection.light_model / sign_model at an "
                              "ONNX file, or reinstall tls-assist to restore the shipped model")
-        options = ort.SessionOptions()
-        options.log_severity_level = 3
-        if threads > 0:
-            options.intra_op_num_threads = threads
         available = ort.get_available_providers()
         if provider not in available:
             raise ModelError(f"onnxruntime provider {provider!r} is not available here; available: "
                              f"{', '.join(available)} (detection.provider)")
         providers = [provider] if provider == "CPUExecutionProvider" else [provider, "CPUExecutionProvider"]
-        try:
-            self.session = ort.InferenceSession(str(self.path), options, providers=providers)
-        except Exception as exc:  # onnxruntime raises its own exception types for corrupt files
-            raise ModelError(f"model file {self.path} cannot be loaded by onnxruntime ({exc}); it is corrupt or "
-                             "not an ONNX model") from None
+        self.session = open_session(self.path, threads, providers, "model file")
         model_input = self.session.get_inputs()[0]
         if len(model_input.shape) != 4:
             raise ModelError(f"model {self.path} takes input of shape {model_input.shape}; expected N x 3 x H x W")
