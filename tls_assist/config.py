@@ -21,6 +21,8 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 DEFAULT_MODEL = PACKAGE_DIR / "models" / "tls_detector.onnx"
 INT8_MODEL = PACKAGE_DIR / "models" / "tls_detector_int8.onnx"
 SIGN_CLASSIFIER = PACKAGE_DIR / "models" / "sign_classifier.onnx"
+LIGHT_CLASSIFIER = PACKAGE_DIR / "models" / "light_classifier.onnx"
+SHIPPED_CLASSIFIERS = {"signs": SIGN_CLASSIFIER, "lights": LIGHT_CLASSIFIER}
 #: The value of ``detection.light_model`` / ``sign_model`` that picks the shipped build for the backend.
 SHIPPED = "shipped"
 DEFAULT_CONFIG_FILE = PACKAGE_DIR / "default.yaml"
@@ -97,6 +99,10 @@ class DetectionConfig:
         SHIPPED, "second stage that re-labels each detected sign from a crop (digits, background); shipped = "
         "the shipped classifier, none = the detector's own sign classes"
     )
+    light_classifier: str = param(
+        SHIPPED, "second stage for the detected lights (red / yellow / green / background); shipped = the shipped "
+        "classifier, none = the detector's own states"
+    )
     backend: str = param(
         "onnxruntime", "inference engine; openvino needs the [openvino] extra", ("onnxruntime", "openvino")
     )
@@ -126,11 +132,12 @@ class DetectionConfig:
         int8 = self.backend == "onnxruntime" and self.provider == "CPUExecutionProvider"
         return str(INT8_MODEL if int8 else DEFAULT_MODEL)
 
-    def sign_classifier_file(self) -> str | None:
-        """The crop classifier's file, or None when the second stage is off."""
-        if self.sign_classifier == "none":
+    def classifier_file(self, family: str) -> str | None:
+        """The crop classifier file of ``family`` (signs / lights), or None when its second stage is off."""
+        value = {"signs": self.sign_classifier, "lights": self.light_classifier}[family]
+        if value == "none":
             return None
-        return str(SIGN_CLASSIFIER) if self.sign_classifier == SHIPPED else self.sign_classifier
+        return str(SHIPPED_CLASSIFIERS[family]) if value == SHIPPED else value
 
 
 @dataclass

@@ -52,6 +52,8 @@ detection:
   sign_model: shipped
   # second stage that re-labels each detected sign from a crop (digits, background); shipped = the shipped classifier, none = the detector's own sign classes
   sign_classifier: shipped
+  # second stage for the detected lights (red / yellow / green / background); shipped = the shipped classifier, none = the detector's own states
+  light_classifier: shipped
   # inference engine; openvino needs the [openvino] extra (onnxruntime | openvino)
   backend: onnxruntime
   # onnxruntime execution provider, e.g. CUDAExecutionProvider on a GPU machine

@@ -14,6 +14,7 @@ import numpy as np
 
 from tls_assist.config import PipelineConfig, load_config
 from tls_assist.detection import CropClassifier, Detector, OnnxDetector, TwoStageDetector
+from tls_assist.detection.crop_classifier import proposal_thresholds
 from tls_assist.errors import InputError, TlsAssistError
 from tls_assist.lights import StateValidator, predict_relevant_state
 from tls_assist.messages import MessageGenerator
@@ -66,10 +67,13 @@ class Pipeline:
     def _load_detectors(self) -> dict[str, Detector]:
         det = self.config.detection
         wanted: dict[str, tuple[str, dict[str, float]]] = {}
-        if self.config.lights.enabled:
-            wanted["lights"] = (det.model_file(det.light_model), dict(det.light_conf))
-        if self.config.signs.enabled:
-            wanted["signs"] = (det.model_file(det.sign_model), dict(det.sign_conf))
+        families = {"lights": (self.config.lights.enabled, det.light_model, det.light_conf),
+                    "signs": (self.config.signs.enabled, det.sign_model, det.sign_conf)}
+        for family, (enabled, model, conf) in families.items():
+            if enabled:
+                # a family with a crop classifier needs the detector's weaker proposals (see TwoStageDetector)
+                refined = det.classifier_file(family) is not None
+                wanted[family] = (det.model_file(model), proposal_thresholds(conf) if refined else dict(conf))
         # One session per distinct model file: a fused model runs once per frame for lights and signs.
         by_file: dict[str, dict[str, float]] = {}
         for model, thresholds in wanted.values():
@@ -78,13 +82,15 @@ class Pipeline:
                                        det.precision, det.provider)
                     for path, thresholds in by_file.items()}
         detectors = {family: sessions[str(Path(model).resolve())] for family, (model, _) in wanted.items()}
-        classifier = det.sign_classifier_file()
-        if "signs" in detectors and classifier is not None:
-            # wrapping the session object keeps a fused model at one run per frame: lights pass through
-            two_stage = TwoStageDetector(detectors["signs"], CropClassifier(classifier, det.threads), det.sign_conf,
-                                         det.nms_iou)
-            detectors = {family: two_stage if d is detectors["signs"] else d for family, d in detectors.items()}
-        return detectors
+        # the crop classifiers wrap the session they refine, so a fused model still runs once per frame
+        second: dict[int, tuple[Detector, list[CropClassifier]]] = {}
+        for family, detector in detectors.items():
+            path = det.classifier_file(family)
+            if path is not None:
+                second.setdefault(id(detector), (detector, []))[1].append(CropClassifier(path, det.threads))
+        floors = {**det.light_conf, **det.sign_conf}
+        wrapped = {key: TwoStageDetector(d, cls, floors, det.nms_iou) for key, (d, cls) in second.items()}
+        return {family: wrapped.get(id(d), d) for family, d in detectors.items()}
 
     def warm_up(self, detectors: bool = True) -> None:
         """Pay the one-off costs now, before driving starts: the stitcher's maps for the rig's view sizes and

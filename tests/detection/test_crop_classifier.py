@@ -34,6 +34,7 @@ class FixedClassifier:
 
     classes = ["stop", "speed_30", "speed_90", BACKGROUND]
     family = frozenset(classes[:-1])
+    path = "fixed"
 
     def __init__(self, rows):
         self.rows = np.array(rows, np.float32)
@@ -68,14 +69,14 @@ class FixedDetector:
     (Detection("red", 0.5, (0, 0, 8, 20)), [0, 0, 0, 1.0], [("red", 0.5)]),
 ])
 def test_two_stage_relabels_drops_and_passes(det, probs, expected):
-    two = TwoStageDetector(FixedDetector([det]), FixedClassifier([probs]), FLOORS)
+    two = TwoStageDetector(FixedDetector([det]), [FixedClassifier([probs])], FLOORS)
     got = two.detect(np.zeros((32, 32, 3), np.uint8))
     assert [(d.cls, round(d.conf, 3)) for d in got] == [(c, pytest.approx(p)) for c, p in expected]
 
 
 def test_two_boxes_of_one_sign_merge_after_relabelling():
     found = [Detection("speed_30", 0.5, (0, 0, 20, 20)), Detection("speed_90", 0.4, (1, 0, 21, 20))]
-    two = TwoStageDetector(FixedDetector(found), FixedClassifier([[0, 0, 1, 0], [0, 0, 1, 0]]), FLOORS)
+    two = TwoStageDetector(FixedDetector(found), [FixedClassifier([[0, 0, 1, 0], [0, 0, 1, 0]])], FLOORS)
     got = two.detect(np.zeros((32, 32, 3), np.uint8))
     assert [(d.cls, d.box) for d in got] == [("speed_90", (0, 0, 20, 20))]
     assert got[0].conf == pytest.approx(math.sqrt(0.5))
@@ -96,7 +97,7 @@ def test_shipped_classifier_on_real_frames(example_frames):
     classifier = CropClassifier(SIGN_CLASSIFIER)
     assert BACKGROUND in classifier.classes and classifier.family <= set(ALL_CLASSES)
     detector = OnnxDetector(INT8_MODEL, {c: 0.25 for c in ALL_CLASSES}, imgsz=640)
-    two = TwoStageDetector(detector, classifier, {c: 0.25 for c in ALL_CLASSES})
+    two = TwoStageDetector(detector, [classifier], {c: 0.25 for c in ALL_CLASSES})
     for path in example_frames[:4]:
         image = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
         plain, refined = detector.detect(image), two.detect(image)
@@ -106,3 +107,31 @@ def test_shipped_classifier_on_real_frames(example_frames):
         probs = classifier.probabilities(image, [d.box for d in plain])
         assert probs.shape == (len(plain), len(classifier.classes))
         np.testing.assert_allclose(probs.sum(axis=1), 1.0, atol=1e-4)
+
+
+class LightClassifier(FixedClassifier):
+    classes = ["red", "green", BACKGROUND]
+    family = frozenset(classes[:-1])
+
+
+def test_each_classifier_refines_its_own_family():
+    found = [Detection("green", 0.81, (0, 0, 8, 20)), Detection("stop", 0.64, (30, 0, 50, 20))]
+    two = TwoStageDetector(FixedDetector(found), [FixedClassifier([[1.0, 0, 0, 0]]), LightClassifier([[0, 0, 1.0]])],
+                           FLOORS)
+    got = two.detect(np.zeros((32, 64, 3), np.uint8))
+    assert [(d.cls, round(d.conf, 3)) for d in got] == [("stop", 0.8)]  # the "green" window was background
+
+
+def test_two_classifiers_of_one_family_are_refused():
+    with pytest.raises(ModelError, match="same classes"):
+        TwoStageDetector(FixedDetector([]), [FixedClassifier([]), FixedClassifier([])], FLOORS)
+
+
+def test_proposals_are_the_squared_floors_and_other_classes_keep_theirs():
+    from tls_assist.detection.crop_classifier import proposal_thresholds
+
+    assert proposal_thresholds({"stop": 0.5, "red": 0.2}) == {"stop": 0.25, "red": pytest.approx(0.04)}
+    # a weak proposal the classifier is sure of reaches the floor; a pass-through class is held to its own
+    found = [Detection("stop", 0.3, (0, 0, 20, 20)), Detection("red", 0.1, (30, 0, 38, 20))]
+    two = TwoStageDetector(FixedDetector(found), [FixedClassifier([[1.0, 0, 0, 0]])], {"stop": 0.5, "red": 0.2})
+    assert [(d.cls, round(d.conf, 3)) for d in two.detect(np.zeros((32, 64, 3), np.uint8))] == [("stop", 0.548)]

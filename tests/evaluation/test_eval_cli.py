@@ -71,14 +71,14 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     out = tmp_path / "eval.json"
     rc = main(["--data", str(data), "--model", str(MODEL), "--imgsz", "640", "--conf", repr(t),
                "--latency-runs", "2", "--latency-warmup", "1", "--json", str(out), "--no-progress",
-               "--contact-sheets", str(tmp_path / "sheets")])
+               "--contact-sheets", str(tmp_path / "sheets"), "--sign-classifier", "none", "--light-classifier", "none"])
     assert rc == 0
     text = capsys.readouterr().out
     for heading in ("### Models (Table I)", "#### Per class", "#### By object height", "#### Light state confusion",
                     "#### Latency", "#### Targets"):
         assert heading in text
     res = json.loads(out.read_text())
-    assert res["dataset"]["images"] == 3
+    assert res["dataset"]["images"] == 3 and res["settings"]["classifiers"] == []  # the labels are the detector's
     (m,) = res["models"]
     assert m["info"]["params"] > 0 and m["info"]["file_mb"] > 0
     for cls, n in counts.items():
@@ -96,6 +96,16 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     assert sheets["signs_misses"]["count"] == 1  # the fake yield sign, nothing else
     assert sum(s["count"] for s in sheets.values()) == 1
     assert all(Path(s["file"]).is_file() for s in sheets.values())
+
+
+@needs_model
+def test_the_configured_crop_classifiers_refine_by_default(labelled, capsys):
+    data, _, _ = labelled
+    rc = main(["--data", str(data), "--model", str(MODEL), "--imgsz", "640", "--latency-runs", "0", "--json", "-",
+               "--no-progress"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    assert [Path(c).name for c in res["settings"]["classifiers"]] == ["sign_classifier.onnx", "light_classifier.onnx"]
 
 
 @needs_model

@@ -286,11 +286,27 @@ def test_sessions_share_the_loaded_model(monkeypatch):
         def detect(self, image):
             return list(RED)
 
+    classifiers = []
+
+    class FakeCrop:
+        """Agrees with a red light / a stop sign, whatever it is shown."""
+
+        def __init__(self, path, threads):
+            self.classes = ["red", "background"] if "light" in str(path) else ["stop", "background"]
+            self.family = frozenset(self.classes[:1])
+            self.path = path
+            classifiers.append(path)
+
+        def probabilities(self, image, boxes):
+            return np.tile(np.array([[1.0, 0.0]], np.float32), (len(boxes), 1))
+
     monkeypatch.setattr(pipeline_module, "OnnxDetector", FakeOnnx)
+    monkeypatch.setattr(pipeline_module, "CropClassifier", FakeCrop)
     with running_service() as (address, state):
         for session in ("r1", "r2", "r3"):
             assert raw_request(address, "POST", "/v1/sessions/" + session, {"mode": "tls"})[0] == 200
         assert len(loaded) == 1  # one fused model, loaded once, for lights and signs of every session
+        assert len(classifiers) == 2  # and one light and one sign crop classifier
         assert raw_request(address, "POST", "/v1/sessions/t1", {"mode": "tlr"})[0] == 200
         assert len(loaded) == 2 and "stop" not in loaded[1]  # TLR only: a session without sign classes
         first, second = state.sessions["r1"].pipeline, state.sessions["r2"].pipeline

@@ -5,7 +5,9 @@ import shutil
 
 import numpy as np
 
-from tls_assist.training.crop_classifier import CLASSES, CROP_SIZE, collect_crops, confusion
+from tls_assist.training.crop_classifier import CROP_SIZE, FAMILIES, collect_crops, confusion
+
+CLASSES = FAMILIES["signs"]
 from tls_assist.types import ALL_CLASSES, Detection
 
 
@@ -26,16 +28,32 @@ def test_collect_crops_labels_every_source(tmp_path, example_frames):
         (labels / f"{frame.stem}.txt").write_text(
             f"{ALL_CLASSES.index('yield')} {215 / 640} {115 / 380} {30 / 640} {30 / 380}\n"
             f"{ALL_CLASSES.index('red')} {400 / 640} {50 / 380} {8 / 640} {20 / 380}\n")
-    x, y, counts = collect_crops(images, labels, OneFalseAlarm(), np.random.default_rng(0), copies=3, jitter=0.1)
+    x, y, counts = collect_crops(images, labels, CLASSES, OneFalseAlarm(), np.random.default_rng(0), copies=3,
+                                 jitter=0.1)
     assert x.shape[1:] == (3, CROP_SIZE, CROP_SIZE) and len(x) == len(y)
-    assert counts["sign"] == 6 and counts["light"] == 2 and counts["hard_negative"] == 2
+    assert counts["object"] == 6 and counts["other_family"] == 2 and counts["hard_negative"] == 2
     assert (y == CLASSES.index("yield")).sum() == 6
-    assert (y == CLASSES.index("background")).sum() == counts["light"] + counts["hard_negative"] + counts["random"]
+    assert (y == CLASSES.index("background")).sum() == (counts["other_family"] + counts["hard_negative"]
+                                                        + counts["random"])
     assert 0.0 <= float(x.min()) and float(x.max()) <= 1.0
 
 
+def test_light_classifier_crops_leave_off_lights_out(tmp_path, example_frames):
+    images, labels = tmp_path / "images", tmp_path / "labels"
+    images.mkdir()
+    labels.mkdir()
+    shutil.copy(example_frames[0], images / example_frames[0].name)
+    (labels / f"{example_frames[0].stem}.txt").write_text(
+        f"{ALL_CLASSES.index('off')} 0.5 0.2 0.02 0.06\n{ALL_CLASSES.index('green')} 0.3 0.2 0.02 0.06\n"
+        f"{ALL_CLASSES.index('stop')} 0.7 0.4 0.05 0.08\n")
+    lights = FAMILIES["lights"]
+    _, y, counts = collect_crops(images, labels, lights, None, np.random.default_rng(0), copies=2, jitter=0.1)
+    assert counts["object"] == 2 and counts["other_family"] == 1  # green twice; the stop sign is background
+    assert list(y[:2]) == [lights.index("green")] * 2
+
+
 def test_confusion_counts_and_accuracy():
-    report = confusion(np.array([0, 0, 1, 5]), np.array([0, 1, 1, 5]))
+    report = confusion(np.array([0, 0, 1, 5]), np.array([0, 1, 1, 5]), CLASSES)
     assert report["accuracy"] == 0.75
     assert report["per_class"]["stop"] == {"n": 2, "recall": 0.5}
     assert report["per_class"]["speed_30"]["recall"] is None

@@ -160,7 +160,7 @@ def _detector_facts(detectors: Mapping[str, Any], image_hw: tuple[int, int] | No
                         provider=getattr(inner, "provider", None) or inner.session.get_providers()[0],
                         threads=inner.session.get_session_options().intra_op_num_threads)
             if isinstance(det, TwoStageDetector):
-                item["sign_classifier"] = str(det.classifier.path)
+                item["classifiers"] = [str(c.path) for c in det.classifiers]
             if image_hw is not None:
                 item["input_shape"] = list(plan_letterbox(image_hw, inner.imgsz, inner.fixed_hw).buffer.shape)
         facts.append(item)
@@ -274,9 +274,10 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
             "raw_candidates": int(output.shape[-1]),
         })
         if isinstance(wrapper, TwoStageDetector):
-            boxes = [d.box for d in det.detect(image) if d.cls in wrapper.classifier.family]
-            out[-1]["classified_boxes"] = len(boxes)
-            out[-1]["classify_ms"] = _median_ms(lambda _: wrapper.classifier.probabilities(image, boxes), runs)
+            found = det.detect(image)
+            crops = [(c, [d.box for d in found if d.cls in c.family]) for c in wrapper.classifiers]
+            out[-1]["classified_boxes"] = sum(len(b) for _, b in crops)
+            out[-1]["classify_ms"] = _median_ms(lambda _: [c.probabilities(image, b) for c, b in crops], runs)
     return out
 
 

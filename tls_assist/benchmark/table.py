@@ -143,7 +143,7 @@ def markdown(result: dict[str, Any]) -> str:
     if ours.get("detector_breakdown"):
         out += ["## Detector breakdown (ours, median ms)", "",
                 _row(["model", "input", "letterbox (resize + normalise)", "inference", "decode + NMS",
-                      "sign crop classifier (crops)"]),
+                      "crop classifiers (crops)"]),
                 _row(["---"] * 6)]
         for b in ours["detector_breakdown"]:
             classify = (f"{_f(b['classify_ms']['p50'], 2)} ({b['classified_boxes']})" if "classify_ms" in b

@@ -1,5 +1,5 @@
-"""Second stage: re-classify each detected sign from a crop of the frame (a detector + classifier split, as
-Autoware does for traffic lights).
+"""Second stage: re-classify each detected sign (and optionally light) from a crop of the frame (a detector +
+classifier split, as Autoware does for traffic lights).
 
 The fused detector localises signs well but, trained from scratch on little data, confuses the digits of speed
 limits (a 30 read as 90 at 80 px) and fires on red patches of walls. A small classifier that sees only the
@@ -72,38 +72,56 @@ class CropClassifier:
 
 
 class TwoStageDetector:
-    """A detector whose detections of the classifier's family are relabelled (or dropped) by the classifier;
+    """A detector whose detections of each classifier's family are relabelled (or dropped) by that classifier;
     everything else passes through unchanged. Same interface as the detector it wraps."""
 
-    def __init__(self, detector, classifier: CropClassifier, thresholds: Mapping[str, float],
+    def __init__(self, detector, classifiers: Sequence[CropClassifier], thresholds: Mapping[str, float],
                  nms_iou: float = 0.5) -> None:
-        """``thresholds``: the confidence floor of each class after re-labelling (classes absent: dropped)."""
+        """``thresholds``: the confidence floor of each class in the output. A detection of a classifier's family
+        scores sqrt(detector conf x classifier prob), so the wrapped detector should propose down to the square
+        of these floors (:func:`proposal_thresholds`); any other class is held to its floor as it passes."""
         self.inner = detector
-        self.classifier = classifier
+        self.classifiers = list(classifiers)
+        families = [c.family for c in self.classifiers]
+        if sum(map(len, families)) != len(frozenset().union(*families)):
+            raise ModelError("two crop classifiers decide between the same classes: "
+                             + ", ".join(str(c.path) for c in self.classifiers))
         self.nms_iou = nms_iou
         self.class_names = detector.class_names
-        self._floor = {c: float(thresholds.get(c, math.inf)) for c in classifier.family}
+        self._floor = {c: float(thresholds.get(c, math.inf)) for f in families for c in f}
+        self._pass_floor = {c: float(v) for c, v in thresholds.items()}
 
     def __getattr__(self, name: str):  # session facts (provider, input shape) of the wrapped detector
         return getattr(self.inner, name)
 
     def detect(self, image: np.ndarray) -> list[Detection]:
         found = self.inner.detect(image)
-        family = [d for d in found if d.cls in self.classifier.family]
+        for classifier in self.classifiers:
+            found = self._refine(image, found, classifier)
+        return [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)]
+
+    def _refine(self, image: np.ndarray, found: list[Detection], classifier: CropClassifier) -> list[Detection]:
+        family = [d for d in found if d.cls in classifier.family]
         if not family:
             return found
-        probs = self.classifier.probabilities(image, [d.box for d in family])
+        probs = classifier.probabilities(image, [d.box for d in family])
         relabelled = []
         for d, p in zip(family, probs):
             k = int(np.argmax(p))
-            name = self.classifier.classes[k]
+            name = classifier.classes[k]
             if name == BACKGROUND:
                 continue
             conf = math.sqrt(d.conf * float(p[k]))
             if conf >= self._floor[name]:
                 relabelled.append(Detection(name, min(conf, 1.0), d.box))
         kept = _nms(relabelled, self.nms_iou)
-        return sorted([d for d in found if d.cls not in self.classifier.family] + kept, key=lambda d: -d.conf)
+        return sorted([d for d in found if d.cls not in classifier.family] + kept, key=lambda d: -d.conf)
+
+
+def proposal_thresholds(thresholds: Mapping[str, float]) -> dict[str, float]:
+    """The detector thresholds that let a two-stage detector reach every output ``thresholds`` can keep:
+    sqrt(c x p) >= t needs c >= t^2 (p <= 1), so the result equals running the detector at t^2 and filtering."""
+    return {c: float(t) ** 2 for c, t in thresholds.items()}
 
 
 def _nms(detections: list[Detection], threshold: float) -> list[Detection]:

@@ -49,9 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--latency-warmup", type=int, default=5, help="untimed calls before timing")
     p.add_argument("--limit", type=int, help="evaluate only the first N images (quick checks)")
     p.add_argument("--json", metavar="FILE", help="write all results as JSON here ('-' = stdout instead of tables)")
-    p.add_argument("--sign-classifier", metavar="C.onnx|none",
-                   help="crop classifier re-labelling detected signs (default: detection.sign_classifier of the "
-                        "config = the shipped one; none = the detector's own classes)")
+    for family in ("sign", "light"):
+        p.add_argument(f"--{family}-classifier", metavar="C.onnx|none",
+                       help=f"crop classifier re-labelling detected {family}s (default: detection.{family}_classifier "
+                            "of the config; none = the detector's own classes)")
     p.add_argument("--contact-sheets", metavar="DIR",
                    help="write contact sheets of each model's misses and false alarms (lights, signs) here")
     p.add_argument("--check-targets", action="store_true",
@@ -60,10 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _classifier(arg: str | None, det: Any) -> str | None:
-    path = det.sign_classifier_file() if arg is None else (None if arg == "none" else arg)
+def _classifier(arg: str | None, det: Any, family: str) -> str | None:
+    path = det.classifier_file(family) if arg is None else (None if arg == "none" else arg)
     if path is not None and not Path(path).is_file():
-        hint = " (the configured detection.sign_classifier; pass --sign-classifier none)" if arg is None else ""
+        option = family[:-1]
+        hint = f" (the configured detection.{option}_classifier; pass --{option}-classifier none)" if arg is None else ""
         raise InputError(f"crop classifier {path} not found{hint}")
     return path
 
@@ -115,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
         limit=args.limit,
         progress=not args.no_progress,
         contact_sheets=args.contact_sheets,
-        sign_classifier=_classifier(args.sign_classifier, det),
+        classifiers=[c for c in (_classifier(args.sign_classifier, det, "signs"),
+                                 _classifier(args.light_classifier, det, "lights")) if c],
     )
     results = _clean(run_eval(models, dataset, settings))
     if args.json == "-":

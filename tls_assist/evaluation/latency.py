@@ -179,7 +179,7 @@ def available_backends() -> tuple[list[str], list[str]]:
 
 
 def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float, threads: int,
-                  backend: str = "onnxruntime-cpu", sign_classifier: str | None = None):
+                  backend: str = "onnxruntime-cpu", classifiers: Sequence[str] = ()):
     from tls_assist.detection import CropClassifier, OnnxDetector, TwoStageDetector
 
     engines = {"onnxruntime-cpu": ("onnxruntime", "CPUExecutionProvider"),
@@ -188,13 +188,15 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
     if backend not in engines:
         raise ValueError(f"unknown backend {backend!r}")
     engine, provider = engines[backend]
-    det = OnnxDetector(model, thresholds, imgsz=imgsz, nms_iou=nms_iou, threads=threads, backend=engine,
+    second = [CropClassifier(c, threads) for c in classifiers]
+    refined = frozenset().union(*(c.family for c in second))
+    # as in the pipeline: the refined classes are proposed down to the square of their threshold
+    proposals = {c: t * t if c in refined else t for c, t in thresholds.items()}
+    det = OnnxDetector(model, proposals, imgsz=imgsz, nms_iou=nms_iou, threads=threads, backend=engine,
                        provider=provider)
     if engine == "onnxruntime" and det.provider != provider:
         raise RuntimeError("onnxruntime fell back to the CPU")
-    if sign_classifier:
-        return TwoStageDetector(det, CropClassifier(sign_classifier, threads), thresholds, nms_iou)
-    return det
+    return TwoStageDetector(det, second, thresholds, nms_iou) if second else det
 
 
 def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -> np.ndarray:
@@ -211,7 +213,7 @@ def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -
 def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float,
                     inputs: Mapping[str, np.ndarray], threads: Sequence[int] = (0,), runs: int = 30,
                     warmup: int = 5, backends: Sequence[str] | None = None,
-                    sign_classifier: str | None = None) -> dict[str, Any]:
+                    classifiers: Sequence[str] = ()) -> dict[str, Any]:
     """Rows {backend, threads, input, median_ms, p95_ms, ...} for each backend x thread setting x input."""
     if backends is None:
         backends, notes = available_backends()
@@ -222,7 +224,7 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
     for backend in backends:
         for n_threads in (threads if backend != "onnxruntime-cuda" else threads[:1]):
             try:
-                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, sign_classifier)
+                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers)
             except Exception as exc:  # a backend that cannot load the model is a note, not a failure
                 notes.append(f"{backend} (threads {n_threads}) skipped: {exc}")
                 break

@@ -35,14 +35,14 @@ class EvalSettings:
     limit: int | None = None
     progress: bool = False
     contact_sheets: str | None = None  # folder for the error contact sheets of each model (None = none)
-    sign_classifier: str | None = None  # crop classifier re-labelling detected signs (None = detector only)
+    classifiers: list[str] = field(default_factory=list)  # crop classifiers of the second stage (none = off)
 
     def to_json(self) -> dict[str, Any]:
         return {"thresholds": self.thresholds, "imgsz": self.imgsz, "nms_iou": self.nms_iou,
                 "threads": self.threads, "min_conf": self.min_conf, "max_det": self.max_det,
                 "ap_method": self.ap_method, "latency_runs": self.latency_runs,
                 "latency_warmup": self.latency_warmup, "limit": self.limit,
-                "contact_sheets": self.contact_sheets, "sign_classifier": self.sign_classifier}
+                "contact_sheets": self.contact_sheets, "classifiers": self.classifiers}
 
 
 def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: int = MAX_DET,
@@ -76,9 +76,9 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
     # one low-confidence run gives AP and (filtered at the operating thresholds) P/R/F1, see metrics
     low = {c: min(settings.min_conf, float(settings.thresholds.get(c, 0.25))) for c in ALL_CLASSES}
     detector = OnnxDetector(model, low, imgsz=settings.imgsz, nms_iou=settings.nms_iou, threads=settings.threads[0])
-    if settings.sign_classifier:
-        detector = TwoStageDetector(detector, CropClassifier(settings.sign_classifier, settings.threads[0]), low,
-                                    settings.nms_iou)
+    if settings.classifiers:
+        detector = TwoStageDetector(detector, [CropClassifier(c, settings.threads[0]) for c in settings.classifiers],
+                                    low, settings.nms_iou)
     classes = list(detector.model_classes)
     cmap = map_classes(dataset, classes)
     operating = {c: float(settings.thresholds.get(c, 0.25)) for c in classes}
@@ -102,7 +102,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
                     lat.panorama_from(first, hw)
         latency = lat.measure_latency(model, operating, settings.imgsz, settings.nms_iou, inputs, settings.threads,
                                       settings.latency_runs, settings.latency_warmup,
-                                      sign_classifier=settings.sign_classifier)
+                                      classifiers=settings.classifiers)
     panorama = [r for r in latency["rows"] if r["backend"] == "onnxruntime-cpu" and r["input"] == "720x1280"]
     pano_ms = panorama[0]["median_ms"] if panorama else None
     targets = check_targets(report, pano_ms)

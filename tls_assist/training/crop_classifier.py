@@ -1,19 +1,22 @@
-"""Train the sign crop classifier of :mod:`tls_assist.detection.crop_classifier` (torch, CPU, minutes).
+"""Train a crop classifier of :mod:`tls_assist.detection.crop_classifier` (torch, CPU, minutes): one for the
+signs (stop, yield, speed limits) and one for the lights (red, yellow, green), each with a ``background`` class.
 
 Usage (the training venv: torch and onnx)::
 
-    tls-assist train-classifier --dataset runs/tls_cpu/dataset --detector tls_assist/models/tls_detector_int8.onnx
+    tls-assist train-classifier --family signs --dataset runs/tls_cpu/dataset
+    tls-assist train-classifier --family lights --dataset runs/tls_cpu/dataset
 
 Crops come from a dataset written by the dataset builder (``images/train`` for training, ``images/val`` = the
 held-out town with held-out GTSRB tracks for the report), all cut by the same ``crop_batch`` the pipeline uses:
 
-* every labelled sign, several times with the box jittered as much as the detector's boxes are off;
-* ``background``: the detector's own sign false alarms on those images (hard negatives: red patches, other
-  signs, lamps), labelled traffic lights, and random boxes away from any sign.
+* every labelled object of the family, several times with the box jittered as much as the detector's boxes are
+  off;
+* ``background``: the detector's own false alarms of the family on those images (hard negatives: red patches,
+  windows, tail lights), the labelled objects of the other family, and random boxes away from any object.
 
 Augmentation imitates what the detector hands over at run time: small signs upscaled (random down-then-up
-sampling), blur, brightness / contrast / colour shifts, slight rotation; never a mirror (digits and the yield
-triangle are not symmetric). The last epoch is kept (no selection on the held-out set).
+sampling), blur, brightness / contrast / colour shifts (never the hue: it is the light's state), slight
+rotation; never a mirror (digits and the yield triangle are not symmetric). The last epoch is kept (no selection on the held-out set).
 """
 
 from __future__ import annotations
@@ -33,7 +36,10 @@ from tls_assist.detection.crop_classifier import BACKGROUND, crop_batch
 from tls_assist.errors import ModelError
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES, SIGN_CLASSES, iou
 
-CLASSES: tuple[str, ...] = SIGN_CLASSES + (BACKGROUND,)
+#: The classes each family's classifier decides between; ``off`` is never labelled in the data, so the light
+#: classifier leaves ``off`` detections alone.
+FAMILIES: dict[str, tuple[str, ...]] = {"signs": SIGN_CLASSES + (BACKGROUND,),
+                                        "lights": ("red", "yellow", "green", BACKGROUND)}
 CROP_SIZE = 40
 CONTEXT = 1.25  # crop side = 1.25 x the box's longer side: the sign's rim and a little of what surrounds it
 JITTER = 0.12  # centre shift and scale change, as a share of the box side
@@ -64,11 +70,14 @@ def _jitter(box, rng: np.random.Generator, amount: float):
     return (cx - hw, cy - hh, cx + hw, cy + hh)
 
 
-def collect_crops(images_dir: Path, labels_dir: Path, detector, rng: np.random.Generator, copies: int,
-                  jitter: float) -> tuple[np.ndarray, np.ndarray, dict]:
-    """(N, 3, S, S) float16 crops, (N,) class indices into :data:`CLASSES`, and counts of where they came from."""
+def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], detector, rng: np.random.Generator,
+                  copies: int, jitter: float) -> tuple[np.ndarray, np.ndarray, dict]:
+    """(N, 3, S, S) float16 crops, (N,) indices into ``classes`` (whose last entry is ``background``), and
+    counts of where they came from."""
+    family = set(classes) - {BACKGROUND}
+    background = list(classes).index(BACKGROUND)
     crops, labels = [], []
-    counts = {"sign": 0, "hard_negative": 0, "light": 0, "random": 0}
+    counts = {"object": 0, "hard_negative": 0, "other_family": 0, "random": 0}
     files = sorted(p for p in images_dir.iterdir() if p.suffix.lower() in (".jpg", ".png"))
     if not files:
         raise ModelError(f"no images in {images_dir}")
@@ -79,31 +88,32 @@ def collect_crops(images_dir: Path, labels_dir: Path, detector, rng: np.random.G
         image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
         h, w = image.shape[:2]
         gt = _read_labels(labels_dir / f"{path.stem}.txt", w, h)
-        signs = [(c, b) for c, b in gt if c in SIGN_CLASSES]
+        # an `off` light is neither a positive nor a background of the light classifier
+        mine = [(c, b) for c, b in gt if c in family]
+        others = [(c, b) for c, b in gt if c not in family and not (c in LIGHT_STATES and family <= set(LIGHT_STATES))]
         boxes, cls = [], []
-        for name, box in signs:
+        for name, box in mine:
             for k in range(copies):
                 boxes.append(box if k == 0 else _jitter(box, rng, jitter))
-                cls.append(CLASSES.index(name))
-                counts["sign"] += 1
-        for name, box in gt:
-            if name in LIGHT_STATES:
-                boxes.append(box)
-                cls.append(CLASSES.index(BACKGROUND))
-                counts["light"] += 1
+                cls.append(list(classes).index(name))
+                counts["object"] += 1
+        for _, box in others:
+            boxes.append(box)
+            cls.append(background)
+            counts["other_family"] += 1
         if detector is not None:
             for d in detector.detect(image):
-                if d.cls in SIGN_CLASSES and all(iou(d.box, b) < 0.2 for _, b in signs):
+                if d.cls in family and all(iou(d.box, b) < 0.2 for _, b in gt):
                     boxes.append(d.box)
-                    cls.append(CLASSES.index(BACKGROUND))
+                    cls.append(background)
                     counts["hard_negative"] += 1
         for _ in range(RECIPE["random_backgrounds_per_image"]):
             side = float(rng.uniform(10, min(80, h / 2, w / 2)))
             x, y = float(rng.uniform(0, w - side)), float(rng.uniform(0, h - side))
             box = (x, y, x + side, y + side)
-            if all(iou(box, b) < 0.05 for _, b in signs):
+            if all(iou(box, b) < 0.05 for _, b in gt):
                 boxes.append(box)
-                cls.append(CLASSES.index(BACKGROUND))
+                cls.append(background)
                 counts["random"] += 1
         if boxes:
             crops.append(crop_batch(image, boxes, CROP_SIZE, CONTEXT).astype(np.float16))
@@ -122,7 +132,7 @@ def build_net(n_classes: int):
                          nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Dropout(0.2), nn.Linear(128, n_classes))
 
 
-def augment(x, generator):
+def augment(x, generator, colour: float = 0.3):
     """Batch augmentation on (B, 3, S, S) tensors in [0, 1] (see the module docstring)."""
     import torch
     import torch.nn.functional as F
@@ -141,7 +151,7 @@ def augment(x, generator):
     theta = torch.stack([torch.stack([cos, -sin, torch.zeros(b)], 1), torch.stack([sin, cos, torch.zeros(b)], 1)], 1)
     x = F.grid_sample(x, F.affine_grid(theta, list(x.shape), align_corners=False), padding_mode="border",
                       align_corners=False)
-    gain = 1 + (torch.rand(b, 3, 1, 1, generator=generator) - 0.5) * 0.3
+    gain = 1 + (torch.rand(b, 3, 1, 1, generator=generator) - 0.5) * colour
     bright = 1 + (torch.rand(b, 1, 1, 1, generator=generator) - 0.5) * 0.6
     mean = x.mean(dim=(1, 2, 3), keepdim=True)
     contrast = 1 + (torch.rand(b, 1, 1, 1, generator=generator) - 0.5) * 0.6
@@ -149,19 +159,20 @@ def augment(x, generator):
     return (x + torch.randn(x.shape, generator=generator) * 0.02).clamp(0, 1)
 
 
-def train(x: np.ndarray, y: np.ndarray, seed: int, epochs: int, threads: int, log=print):
+def train(x: np.ndarray, y: np.ndarray, n_classes: int, seed: int, epochs: int, threads: int, colour: float,
+          log=print):
     import torch
 
     torch.manual_seed(seed)
     torch.set_num_threads(threads)
     generator = torch.Generator().manual_seed(seed)
-    net = build_net(len(CLASSES))
+    net = build_net(n_classes)
     opt = torch.optim.AdamW(net.parameters(), lr=RECIPE["lr"], weight_decay=RECIPE["weight_decay"])
     steps = epochs * math.ceil(len(x) / RECIPE["batch"])
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=RECIPE["lr"], total_steps=steps, pct_start=0.15)
     # classes are unbalanced (background dominates): weight the loss by inverse frequency
-    freq = np.bincount(y, minlength=len(CLASSES)).astype(np.float64)
-    weights = torch.tensor((freq.sum() / np.maximum(freq, 1) / len(CLASSES)) ** 0.5, dtype=torch.float32)
+    freq = np.bincount(y, minlength=n_classes).astype(np.float64)
+    weights = torch.tensor((freq.sum() / np.maximum(freq, 1) / n_classes) ** 0.5, dtype=torch.float32)
     loss_fn = torch.nn.CrossEntropyLoss(weight=weights, label_smoothing=0.05)
     xt, yt = torch.from_numpy(x), torch.from_numpy(y)
     for epoch in range(epochs):
@@ -170,7 +181,7 @@ def train(x: np.ndarray, y: np.ndarray, seed: int, epochs: int, threads: int, lo
         total, correct, t0 = 0.0, 0, time.time()
         for i in range(0, len(order), RECIPE["batch"]):
             idx = order[i:i + RECIPE["batch"]]
-            xb = augment(xt[idx].float(), generator)
+            xb = augment(xt[idx].float(), generator, colour)
             out = net(xb)
             loss = loss_fn(out, yt[idx])
             opt.zero_grad()
@@ -192,16 +203,16 @@ def predict(net, x: np.ndarray) -> np.ndarray:
                                for i in range(0, len(x), 512)]) if len(x) else np.zeros(0, np.int64)
 
 
-def confusion(y_true: np.ndarray, y_pred: np.ndarray) -> dict:
-    m = np.zeros((len(CLASSES), len(CLASSES)), np.int64)
+def confusion(y_true: np.ndarray, y_pred: np.ndarray, classes: Sequence[str]) -> dict:
+    m = np.zeros((len(classes), len(classes)), np.int64)
     np.add.at(m, (y_true, y_pred), 1)
     per_class = {c: {"n": int(m[i].sum()), "recall": round(float(m[i, i] / m[i].sum()), 4) if m[i].sum() else None}
-                 for i, c in enumerate(CLASSES)}
+                 for i, c in enumerate(classes)}
     return {"accuracy": round(float(np.trace(m) / max(1, m.sum())), 4), "per_class": per_class,
-            "matrix": {"rows_true_cols_pred": list(CLASSES), "counts": m.tolist()}}
+            "matrix": {"rows_true_cols_pred": list(classes), "counts": m.tolist()}}
 
 
-def export(net, out: Path) -> None:
+def export(net, out: Path, classes: Sequence[str], family: str) -> None:
     import onnx
     import torch
 
@@ -211,25 +222,32 @@ def export(net, out: Path) -> None:
     torch.onnx.export(model, (dummy,), str(out), input_names=["crops"], output_names=["probs"], opset_version=17,
                       dynamic_axes={"crops": {0: "n"}, "probs": {0: "n"}}, dynamo=False)
     proto = onnx.load(str(out))
-    for key, value in {"names": repr(list(CLASSES)), "imgsz": str(CROP_SIZE), "context": str(CONTEXT),
-                       "description": "tls-assist sign crop classifier (tls-assist train-classifier)"}.items():
+    for key, value in {"names": repr(list(classes)), "imgsz": str(CROP_SIZE), "context": str(CONTEXT),
+                       "description": f"tls-assist {family} crop classifier (tls-assist train-classifier)"}.items():
         proto.metadata_props.add(key=key, value=value)
     onnx.save(proto, str(out))
+
+
+#: Colour (per-channel gain) augmentation per family: none for lights, whose state is their hue.
+COLOUR_AUGMENT = {"signs": 0.3, "lights": 0.0}
 
 
 def build_parser() -> argparse.ArgumentParser:
     from tls_assist.config import INT8_MODEL, PACKAGE_DIR
 
     ap = argparse.ArgumentParser(prog="tls-assist train-classifier", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--family", choices=sorted(FAMILIES), default="signs", help="which classifier (default signs)")
     ap.add_argument("--dataset", type=Path, required=True, help="a dataset written by the builder (images/, labels/)")
     ap.add_argument("--detector", type=Path, default=INT8_MODEL,
-                    help="detector whose sign false alarms become hard negatives (default: the shipped int8 build)")
-    ap.add_argument("--out", type=Path, default=PACKAGE_DIR / "models" / "sign_classifier.onnx")
+                    help="detector whose false alarms become hard negatives (default: the shipped int8 build)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="ONNX file (default: tls_assist/models/<sign|light>_classifier.onnx)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, default=RECIPE["epochs"])
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--report", type=Path, default=None, help="recipe and held-out accuracy as JSON "
                                                                "(default: <out stem>.json beside the model)")
+    ap.set_defaults(models_dir=PACKAGE_DIR / "models")
     return ap
 
 
@@ -237,29 +255,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(list(argv) if argv is not None else None)
     from tls_assist.detection.onnx_detector import OnnxDetector
 
+    classes = FAMILIES[a.family]
+    out = a.out or a.models_dir / f"{a.family[:-1]}_classifier.onnx"
     for split in ("train", "val"):
         if not (a.dataset / "images" / split).is_dir():
             raise ModelError(f"{a.dataset} has no images/{split}; pass a dataset written by `tls-assist train`")
-    detector = OnnxDetector(a.detector, {c: RECIPE["hard_negative_conf"] for c in SIGN_CLASSES}, imgsz=640,
+    family = [c for c in classes if c != BACKGROUND]
+    detector = OnnxDetector(a.detector, {c: RECIPE["hard_negative_conf"] for c in family}, imgsz=640,
                             threads=a.threads) if a.detector else None
     rng = np.random.default_rng(a.seed)
     t0 = time.time()
-    data = {s: collect_crops(a.dataset / "images" / s, a.dataset / "labels" / s, detector, rng,
+    data = {s: collect_crops(a.dataset / "images" / s, a.dataset / "labels" / s, classes, detector, rng,
                              POSITIVE_COPIES if s == "train" else 1, JITTER if s == "train" else 0.0)
             for s in ("train", "val")}
     print(f"crops: train {len(data['train'][1])} {data['train'][2]}, val {len(data['val'][1])} {data['val'][2]} "
           f"({time.time() - t0:.0f} s)", flush=True)
-    net = train(data["train"][0], data["train"][1], a.seed, a.epochs, a.threads, log=lambda m: print(m, flush=True))
-    report = {"recipe": {**RECIPE, "epochs": a.epochs, "seed": a.seed, "classes": list(CLASSES),
-                         "dataset": str(a.dataset), "detector": str(a.detector)},
+    net = train(data["train"][0], data["train"][1], len(classes), a.seed, a.epochs, a.threads,
+                COLOUR_AUGMENT[a.family], log=lambda m: print(m, flush=True))
+    report = {"recipe": {**RECIPE, "family": a.family, "epochs": a.epochs, "seed": a.seed, "classes": list(classes),
+                         "colour_augment": COLOUR_AUGMENT[a.family], "dataset": str(a.dataset),
+                         "detector": str(a.detector)},
               "crops": {s: {"n": int(len(d[1])), **d[2]} for s, d in data.items()},
-              "val": confusion(data["val"][1], predict(net, data["val"][0])),
+              "val": confusion(data["val"][1], predict(net, data["val"][0]), classes),
               "train_seconds": round(time.time() - t0)}
-    export(net, a.out)
-    report_path = a.report or a.out.with_suffix(".json")
+    export(net, out, classes, a.family)
+    report_path = a.report or out.with_suffix(".json")
     report_path.write_text(json.dumps(report, indent=2) + "\n")
     print(json.dumps(report["val"], indent=1))
-    print(f"wrote {a.out} and {report_path}")
+    print(f"wrote {out} and {report_path}")
     return 0
 
 
