@@ -410,6 +410,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     extra: dict[str, Any] = {"onnx": {"path": str(onnx_path), "size_mb": round(size_mb, 2), "opset": 17,
                                       "dynamic": True},
                              "wall_seconds_this_invocation": round(train_s)}
+    # the CPU build the pipeline runs by default: last-axis DFL (in place) and its static int8 twin
+    from tls_assist.training.dataset import VAL_TOWNS, default_data_root
+    from tls_assist.training.quantize import calibration_frames, optimize
+
+    calib = Path(a.data_root or default_data_root()) / "carla_od" / "images"
+    extra["cpu_build"] = optimize(onnx_path, calibration_frames(calib, VAL_TOWNS, 75), imgsz=1280)
+    print(f"wrote {extra['cpu_build']['int8']['path']}", flush=True)
     results_csv = run_dir / "train" / "results.csv"
     if results_csv.exists():
         lines = results_csv.read_text().strip().splitlines()
