@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 from tls_assist.evaluation.metrics import LIGHT, SIZE_BUCKETS
@@ -131,6 +132,7 @@ def render(results: Mapping[str, Any]) -> str:
         f"imgsz {s['imgsz']}, NMS IoU {s['nms_iou']}, AP: {s['ap_method']} 101-point, IoU 0.50:0.95; "
         f"P/R/F1 at IoU 0.5 at the operating thresholds; mAP over classes with GT; groups pool counts.",
         *(f"* {n}" for n in ds.get("notes", [])),
+        "* second stage: " + (", ".join(f"`{Path(c).name}`" for c in s.get("classifiers", [])) or "none (detector only)"),
         "### Models (Table I)",
         overall_table(results),
     ]
