@@ -87,7 +87,7 @@ class Pipeline:
         for family, detector in detectors.items():
             path = det.classifier_file(family)
             if path is not None:
-                second.setdefault(id(detector), (detector, []))[1].append(CropClassifier(path, det.threads))
+                second.setdefault(id(detector), (detector, []))[1].append(CropClassifier(path))
         floors = {**det.light_conf, **det.sign_conf}
         wrapped = {key: TwoStageDetector(d, cls, floors, det.nms_iou) for key, (d, cls) in second.items()}
         return {family: wrapped.get(id(d), d) for family, d in detectors.items()}

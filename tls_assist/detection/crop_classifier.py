@@ -42,14 +42,16 @@ def crop_batch(image: np.ndarray, boxes: Sequence[Sequence[float]], size: int, c
 class CropClassifier:
     """An ONNX image classifier over crops: input (N, 3, S, S) RGB in [0, 1], output (N, K) probabilities."""
 
-    def __init__(self, model_path: str | Path, threads: int = 0) -> None:
+    def __init__(self, model_path: str | Path) -> None:
         from tls_assist.detection.onnx_detector import open_session
 
         self.path = Path(model_path)
         if not self.path.is_file():
             raise ModelError(f"crop classifier {self.path} not found; point detection.sign_classifier at an ONNX "
                              "file, set it to none, or reinstall tls-assist to restore the shipped one")
-        self.session = open_session(self.path, threads, ["CPUExecutionProvider"], "crop classifier")
+        # one thread, no pool: a few crops need no parallelism, and a pool's spinning threads would steal the
+        # cores from the detector's session right after each call (measured: the detector 55 -> 80 ms)
+        self.session = open_session(self.path, 1, ["CPUExecutionProvider"], "crop classifier")
         meta = self.session.get_modelmeta().custom_metadata_map
         try:
             self.classes = [str(c) for c in ast.literal_eval(meta["names"])]

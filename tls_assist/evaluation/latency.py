@@ -188,7 +188,7 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
     if backend not in engines:
         raise ValueError(f"unknown backend {backend!r}")
     engine, provider = engines[backend]
-    second = [CropClassifier(c, threads) for c in classifiers]
+    second = [CropClassifier(c) for c in classifiers]
     refined = frozenset().union(*(c.family for c in second))
     # as in the pipeline: the refined classes are proposed down to the square of their threshold
     proposals = {c: t * t if c in refined else t for c, t in thresholds.items()}

@@ -77,7 +77,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
     low = {c: min(settings.min_conf, float(settings.thresholds.get(c, 0.25))) for c in ALL_CLASSES}
     detector = OnnxDetector(model, low, imgsz=settings.imgsz, nms_iou=settings.nms_iou, threads=settings.threads[0])
     if settings.classifiers:
-        detector = TwoStageDetector(detector, [CropClassifier(c, settings.threads[0]) for c in settings.classifiers],
+        detector = TwoStageDetector(detector, [CropClassifier(c) for c in settings.classifiers],
                                     low, settings.nms_iou)
     classes = list(detector.model_classes)
     cmap = map_classes(dataset, classes)
