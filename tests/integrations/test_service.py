@@ -291,7 +291,7 @@ def test_sessions_share_the_loaded_model(monkeypatch):
     class FakeCrop:
         """Agrees with a red light / a stop sign, whatever it is shown."""
 
-        def __init__(self, path, threads):
+        def __init__(self, path):
             self.classes = ["red", "background"] if "light" in str(path) else ["stop", "background"]
             self.family = frozenset(self.classes[:1])
             self.path = path
