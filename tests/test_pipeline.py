@@ -150,3 +150,20 @@ def test_replay_records_are_validated(record, message_part):
     with pytest.raises(InputError) as info:
         parse_replay_record(record)
     assert message_part in str(info.value)
+
+
+@pytest.mark.parametrize("overrides, classifiers, stop_proposal, red_proposal", [
+    ({}, ["light_classifier.onnx", "sign_classifier.onnx"], 0.0625, 0.0625),
+    ({"detection.light_classifier": "none"}, ["sign_classifier.onnx"], 0.0625, 0.25),
+])
+def test_shipped_pipeline_wraps_the_fused_model_in_its_crop_classifiers(overrides, classifiers, stop_proposal,
+                                                                         red_proposal):
+    from tls_assist.detection import TwoStageDetector
+    from tls_assist.types import ALL_CLASSES
+
+    pipeline = Pipeline.from_config(None, **overrides)
+    lights, signs = pipeline.detectors["lights"], pipeline.detectors["signs"]
+    assert lights is signs and isinstance(signs, TwoStageDetector)
+    assert [c.path.name for c in signs.classifiers] == classifiers
+    floors = dict(zip(ALL_CLASSES, signs.inner.thresholds.tolist()))
+    assert floors["stop"] == pytest.approx(stop_proposal) and floors["red"] == pytest.approx(red_proposal)

@@ -67,13 +67,14 @@ class Pipeline:
     def _load_detectors(self) -> dict[str, Detector]:
         det = self.config.detection
         wanted: dict[str, tuple[str, dict[str, float]]] = {}
+        second: dict[str, list[CropClassifier]] = {}
         families = {"lights": (self.config.lights.enabled, det.light_model, det.light_conf),
                     "signs": (self.config.signs.enabled, det.sign_model, det.sign_conf)}
         for family, (enabled, model, conf) in families.items():
             if enabled:
-                # a family with a crop classifier needs the detector's weaker proposals (see TwoStageDetector)
-                refined = det.classifier_file(family) is not None
-                wanted[family] = (det.model_file(model), proposal_thresholds(conf) if refined else dict(conf))
+                path = det.classifier_file(family)
+                second[family] = [CropClassifier(path)] if path is not None else []
+                wanted[family] = (det.model_file(model), proposal_thresholds(conf, second[family]))
         # One session per distinct model file: a fused model runs once per frame for lights and signs.
         by_file: dict[str, dict[str, float]] = {}
         for model, thresholds in wanted.values():
@@ -83,13 +84,11 @@ class Pipeline:
                     for path, thresholds in by_file.items()}
         detectors = {family: sessions[str(Path(model).resolve())] for family, (model, _) in wanted.items()}
         # the crop classifiers wrap the session they refine, so a fused model still runs once per frame
-        second: dict[int, tuple[Detector, list[CropClassifier]]] = {}
+        by_session: dict[int, tuple[Detector, list[CropClassifier]]] = {}
         for family, detector in detectors.items():
-            path = det.classifier_file(family)
-            if path is not None:
-                second.setdefault(id(detector), (detector, []))[1].append(CropClassifier(path))
+            by_session.setdefault(id(detector), (detector, []))[1].extend(second[family])
         floors = {**det.light_conf, **det.sign_conf}
-        wrapped = {key: TwoStageDetector(d, cls, floors, det.nms_iou) for key, (d, cls) in second.items()}
+        wrapped = {key: TwoStageDetector(d, cls, floors, det.nms_iou) for key, (d, cls) in by_session.items() if cls}
         return {family: wrapped.get(id(d), d) for family, d in detectors.items()}
 
     def warm_up(self, detectors: bool = True) -> None:

@@ -130,7 +130,8 @@ def test_two_classifiers_of_one_family_are_refused():
 def test_proposals_are_the_squared_floors_and_other_classes_keep_theirs():
     from tls_assist.detection.crop_classifier import proposal_thresholds
 
-    assert proposal_thresholds({"stop": 0.5, "red": 0.2}) == {"stop": 0.25, "red": pytest.approx(0.04)}
+    assert proposal_thresholds({"stop": 0.5, "red": 0.2}, [FixedClassifier([])]) == {"stop": 0.25, "red": 0.2}
+    assert proposal_thresholds({"stop": 0.5}, []) == {"stop": 0.5}
     # a weak proposal the classifier is sure of reaches the floor; a pass-through class is held to its own
     found = [Detection("stop", 0.3, (0, 0, 20, 20)), Detection("red", 0.1, (30, 0, 38, 20))]
     two = TwoStageDetector(FixedDetector(found), [FixedClassifier([[1.0, 0, 0, 0]])], {"stop": 0.5, "red": 0.2})

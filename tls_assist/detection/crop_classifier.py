@@ -120,10 +120,12 @@ class TwoStageDetector:
         return sorted([d for d in found if d.cls not in classifier.family] + kept, key=lambda d: -d.conf)
 
 
-def proposal_thresholds(thresholds: Mapping[str, float]) -> dict[str, float]:
-    """The detector thresholds that let a two-stage detector reach every output ``thresholds`` can keep:
-    sqrt(c x p) >= t needs c >= t^2 (p <= 1), so the result equals running the detector at t^2 and filtering."""
-    return {c: float(t) ** 2 for c, t in thresholds.items()}
+def proposal_thresholds(thresholds: Mapping[str, float], classifiers: Sequence[CropClassifier]) -> dict[str, float]:
+    """The detector thresholds under a two-stage detector with ``classifiers``: a refined class scores
+    sqrt(c x p) >= t only if c >= t^2 (p <= 1), so it is proposed down to t^2; the other classes keep t. The
+    output then equals running the detector at those floors and filtering at ``thresholds``."""
+    refined = frozenset().union(*(c.family for c in classifiers))
+    return {c: float(t) ** 2 if c in refined else float(t) for c, t in thresholds.items()}
 
 
 def _nms(detections: list[Detection], threshold: float) -> list[Detection]:

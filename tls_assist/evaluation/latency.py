@@ -181,6 +181,7 @@ def available_backends() -> tuple[list[str], list[str]]:
 def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float, threads: int,
                   backend: str = "onnxruntime-cpu", classifiers: Sequence[str] = ()):
     from tls_assist.detection import CropClassifier, OnnxDetector, TwoStageDetector
+    from tls_assist.detection.crop_classifier import proposal_thresholds
 
     engines = {"onnxruntime-cpu": ("onnxruntime", "CPUExecutionProvider"),
                "onnxruntime-cuda": ("onnxruntime", "CUDAExecutionProvider"),
@@ -189,10 +190,7 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
         raise ValueError(f"unknown backend {backend!r}")
     engine, provider = engines[backend]
     second = [CropClassifier(c) for c in classifiers]
-    refined = frozenset().union(*(c.family for c in second))
-    # as in the pipeline: the refined classes are proposed down to the square of their threshold
-    proposals = {c: t * t if c in refined else t for c, t in thresholds.items()}
-    det = OnnxDetector(model, proposals, imgsz=imgsz, nms_iou=nms_iou, threads=threads, backend=engine,
+    det = OnnxDetector(model, proposal_thresholds(thresholds, second), imgsz=imgsz, nms_iou=nms_iou, threads=threads, backend=engine,
                        provider=provider)
     if engine == "onnxruntime" and det.provider != provider:
         raise RuntimeError("onnxruntime fell back to the CPU")
