@@ -167,3 +167,29 @@ def test_shipped_pipeline_wraps_the_fused_model_in_its_crop_classifiers(override
     assert [c.path.name for c in signs.classifiers] == classifiers
     floors = dict(zip(ALL_CLASSES, signs.inner.thresholds.tolist()))
     assert floors["stop"] == pytest.approx(stop_proposal) and floors["red"] == pytest.approx(red_proposal)
+
+
+def test_frame_reasons_say_what_the_second_stage_changed():
+    import numpy as np
+
+    from tls_assist.detection import TwoStageDetector
+    from tls_assist.detection.crop_classifier import BACKGROUND
+    from tls_assist.types import ALL_CLASSES, Detection
+
+    class Window:
+        class_names = list(ALL_CLASSES)
+
+        def detect(self, image):
+            return [Detection("green", 0.6, (10, 10, 18, 30))]
+
+    class SaysBackground:
+        classes, family, path = ["green", BACKGROUND], frozenset({"green"}), "fixed"
+
+        def probabilities(self, image, boxes):
+            return np.array([[0.05, 0.95]] * len(boxes), np.float32)
+
+    two = TwoStageDetector(Window(), [SaysBackground()], {c: 0.25 for c in ALL_CLASSES})
+    pipeline = Pipeline(detectors={"lights": two, "signs": two})
+    result = pipeline.step(np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8))
+    assert result.light_raw == "none"
+    assert "second stage: green 0.60 at x=10 dropped as background (0.95)" in result.reasons

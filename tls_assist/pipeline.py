@@ -131,20 +131,28 @@ class Pipeline:
         except TlsAssistError as exc:
             return FrameResult(frame=frame, source=source, error=str(exc), timings_ms=clock.timings)
         clock.lap("preprocess")
-        detections = self._detect(prepared.image, clock)
+        detections, second_stage = self._detect(prepared.image, clock)
         reasons = [f"preprocessing: {r}" for r in prepared.reasons]
+        reasons += [f"second stage: {note}" for note in second_stage]
         result = self._decide(frame, source, detections, prepared.size, prepared.view, reasons, clock)
         result.image = prepared.image
         return result
 
-    def _detect(self, image: np.ndarray, clock: _Clock) -> list[Detection]:
+    def _detect(self, image: np.ndarray, clock: _Clock) -> tuple[list[Detection], list[str]]:
+        """All detections, and what a crop-classifier stage changed (any detector may be injected: only a
+        TwoStageDetector explains itself)."""
         seen: dict[int, list[Detection]] = {}
+        notes: list[str] = []
         fused = len({id(d) for d in self.detectors.values()}) == 1  # one model for lights and signs
         for family, detector in self.detectors.items():
             if id(detector) not in seen:
-                seen[id(detector)] = detector.detect(image)
+                if isinstance(detector, TwoStageDetector):
+                    seen[id(detector)], changed = detector.detect_explained(image)
+                    notes += changed
+                else:
+                    seen[id(detector)] = detector.detect(image)
                 clock.lap("detection" if fused else f"{family}_detection")
-        return [d for found in seen.values() for d in found]
+        return [d for found in seen.values() for d in found], notes
 
     def decide(self, detections: Sequence[Detection], image_size: tuple[int, int], view: str = VIEW_SINGLE,
                source: str = "") -> FrameResult:

@@ -136,3 +136,13 @@ def test_proposals_are_the_squared_floors_and_other_classes_keep_theirs():
     found = [Detection("stop", 0.3, (0, 0, 20, 20)), Detection("red", 0.1, (30, 0, 38, 20))]
     two = TwoStageDetector(FixedDetector(found), [FixedClassifier([[1.0, 0, 0, 0]])], {"stop": 0.5, "red": 0.2})
     assert [(d.cls, round(d.conf, 3)) for d in two.detect(np.zeros((32, 64, 3), np.uint8))] == [("stop", 0.548)]
+
+
+def test_the_second_stage_explains_what_it_changed():
+    found = [Detection("speed_30", 0.64, (10, 0, 30, 20)), Detection("stop", 0.9, (40, 0, 60, 20)),
+             Detection("stop", 0.1, (70, 0, 90, 20))]  # the weak proposal's fate is not news
+    rows = [[0, 0, 1.0, 0], [0, 0, 0.1, 0.9], [0, 0, 0, 1.0]]
+    two = TwoStageDetector(FixedDetector(found), [FixedClassifier(rows)], FLOORS)
+    kept, notes = two.detect_explained(np.zeros((32, 100, 3), np.uint8))
+    assert [d.cls for d in kept] == ["speed_90"]
+    assert notes == ["speed_30 0.64 at x=10 relabelled speed_90 (1.00)", "stop 0.90 at x=40 dropped as background (0.90)"]

@@ -97,12 +97,18 @@ class TwoStageDetector:
         return getattr(self.inner, name)
 
     def detect(self, image: np.ndarray) -> list[Detection]:
-        found = self.inner.detect(image)
-        for classifier in self.classifiers:
-            found = self._refine(image, found, classifier)
-        return [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)]
+        return self.detect_explained(image)[0]
 
-    def _refine(self, image: np.ndarray, found: list[Detection], classifier: CropClassifier) -> list[Detection]:
+    def detect_explained(self, image: np.ndarray) -> tuple[list[Detection], list[str]]:
+        """The detections and what the second stage changed among those the detector alone would have reported
+        (relabelled, or dropped as background), for the frame's reasons."""
+        found, notes = self.inner.detect(image), []
+        for classifier in self.classifiers:
+            found = self._refine(image, found, classifier, notes)
+        return [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)], notes
+
+    def _refine(self, image: np.ndarray, found: list[Detection], classifier: CropClassifier,
+                notes: list[str]) -> list[Detection]:
         family = [d for d in found if d.cls in classifier.family]
         if not family:
             return found
@@ -111,9 +117,14 @@ class TwoStageDetector:
         for d, p in zip(family, probs):
             k = int(np.argmax(p))
             name = classifier.classes[k]
+            reportable = d.conf >= self._floor[d.cls]
             if name == BACKGROUND:
+                if reportable:
+                    notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} dropped as background ({p[k]:.2f})")
                 continue
             conf = math.sqrt(d.conf * float(p[k]))
+            if reportable and name != d.cls:
+                notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} relabelled {name} ({p[k]:.2f})")
             if conf >= self._floor[name]:
                 relabelled.append(Detection(name, min(conf, 1.0), d.box))
         kept = _nms(relabelled, self.nms_iou)
