@@ -184,25 +184,27 @@ def markdown(result: dict[str, Any]) -> str:
 
     quant = result.get("quantization")
     if quant:
-        out += ["## Shipped int8 build against the float build (same run)", "",
-                _row(["model", "median ms", "p95 ms", "detection p50 ms", "detections / frame", "other CPU"]),
-                _row(["---"] * 6)]
-        for name in ("int8", "float"):
-            q = quant[name]
-            out.append(_row([name, _f(q["pipeline_ms_p50"]), _f(q["pipeline_ms_p95"]), _f(q["detection_ms_p50"]),
-                             _f(q["detections_per_frame"], 2), _share(q.get("other_cpu_share"))]))
-        out.append(f"\nspeedup of int8 over float (medians): {quant['speedup']:.2f}x")
-        out.append("")
+        out += _pair_table("Shipped int8 build against the float build (same run)", "model",
+                           ("detections / frame", lambda q: _f(q["detections_per_frame"], 2)),
+                           [(name, quant[name]) for name in ("int8", "float")],
+                           f"speedup of int8 over float (medians): {quant['speedup']:.2f}x")
 
     conc = result.get("concurrent")
     if conc:
-        out += ["## Light and sign detection concurrently (paper configuration)", "",
-                _row(["mode", "threads per session", "median ms", "p95 ms", "detection p50 ms", "other CPU"]),
-                _row(["---"] * 6)]
-        for mode in ("sequential", "concurrent"):
-            c = conc[mode]
-            out.append(_row([mode, c["threads_per_session"], _f(c["pipeline_ms_p50"]), _f(c["pipeline_ms_p95"]),
-                             _f(c["detection_ms_p50"]), _share(c.get("other_cpu_share"))]))
-        out.append(f"\nspeedup of concurrent over sequential (medians): {conc['speedup']:.2f}x")
-        out.append("")
+        out += _pair_table("Light and sign detection concurrently (paper configuration)", "mode",
+                           ("threads per session", lambda c: c["threads_per_session"]),
+                           [(mode, conc[mode]) for mode in ("sequential", "concurrent")],
+                           f"speedup of concurrent over sequential (medians): {conc['speedup']:.2f}x")
     return "\n".join(out)
+
+
+def _pair_table(title: str, label: str, extra: tuple[str, Any], entries: list[tuple[str, dict]],
+                speedup: str) -> list[str]:
+    """Two runs of one benchmark compared: name, one column of their own, the timings, the speed-up line."""
+    header, cell = extra
+    lines = [f"## {title}", "", _row([label, header, "median ms", "p95 ms", "detection p50 ms", "other CPU"]),
+             _row(["---"] * 6)]
+    for name, r in entries:
+        lines.append(_row([name, cell(r), _f(r["pipeline_ms_p50"]), _f(r["pipeline_ms_p95"]),
+                           _f(r["detection_ms_p50"]), _share(r.get("other_cpu_share"))]))
+    return lines + ["", speedup, ""]

@@ -190,8 +190,8 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
         raise ValueError(f"unknown backend {backend!r}")
     engine, provider = engines[backend]
     second = [CropClassifier(c) for c in classifiers]
-    det = OnnxDetector(model, proposal_thresholds(thresholds, second), imgsz=imgsz, nms_iou=nms_iou, threads=threads, backend=engine,
-                       provider=provider)
+    det = OnnxDetector(model, proposal_thresholds(thresholds, second), imgsz=imgsz, nms_iou=nms_iou,
+                       threads=threads, backend=engine, provider=provider)
     if engine == "onnxruntime" and det.provider != provider:
         raise RuntimeError("onnxruntime fell back to the CPU")
     return TwoStageDetector(det, second, thresholds, nms_iou) if second else det

@@ -34,6 +34,7 @@ import numpy as np
 
 from tls_assist.detection.crop_classifier import BACKGROUND, crop_batch
 from tls_assist.errors import ModelError
+from tls_assist.training.dataset import read_yolo_labels
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES, SIGN_CLASSES, iou
 
 #: The classes each family's classifier decides between; ``off`` is never labelled in the data, so the light
@@ -50,15 +51,9 @@ RECIPE = {"crop_size": CROP_SIZE, "context": CONTEXT, "jitter": JITTER, "positiv
 
 
 def _read_labels(path: Path, w: int, h: int) -> list[tuple[str, tuple[float, float, float, float]]]:
-    out = []
-    if path.is_file():
-        for line in path.read_text().split("\n"):
-            parts = line.split()
-            if len(parts) == 5 and 0 <= int(parts[0]) < len(ALL_CLASSES):
-                xc, yc, bw, bh = (float(v) for v in parts[1:])
-                out.append((ALL_CLASSES[int(parts[0])],
-                            ((xc - bw / 2) * w, (yc - bh / 2) * h, (xc + bw / 2) * w, (yc + bh / 2) * h)))
-    return out
+    """A label file's boxes as (class name, float pixel box); sub-pixel boxes, unlike the builder's masks."""
+    return [(ALL_CLASSES[c], ((xc - bw / 2) * w, (yc - bh / 2) * h, (xc + bw / 2) * w, (yc + bh / 2) * h))
+            for c, (xc, yc, bw, bh) in read_yolo_labels(path) if 0 <= c < len(ALL_CLASSES)]
 
 
 def _jitter(box, rng: np.random.Generator, amount: float):
