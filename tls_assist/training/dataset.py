@@ -315,9 +315,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
-
 
 def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None = None) -> dict:
     """Extra held-out set inside an existing dataset: all Town02 frames (their derived light labels) with
@@ -356,3 +353,7 @@ def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None
         counts.update(c for c, _ in boxes)
     write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
     return {"split": split, "images": n_img, "boxes": {c: counts.get(c, 0) for c in ALL_CLASSES}}
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -161,6 +161,18 @@ def reuse_dataset(src: Path, run_dir: Path) -> Path:
     return dst
 
 
+def _checkpoint_from_export(onnx_path: Path, run_dir: Path, preset: dict, rec: dict) -> Path:
+    """``--init`` with an exported ONNX model: rebuild its trainable checkpoint (BatchNorms calibrated on every
+    sixth training tile) as ``<run-dir>/init_from_onnx.pt`` and note it in the run's init record."""
+    from tls_assist.training.onnx_weights import checkpoint_from_onnx
+
+    out = run_dir / "init_from_onnx.pt"
+    tiles = sorted((run_dir / "dataset" / "images" / "train").glob("*.jpg"))[::6]
+    rec["converted"] = checkpoint_from_onnx(onnx_path, out, tiles, preset["model"], preset["train"]["imgsz"])
+    print(f"rebuilt a trainable checkpoint from {onnx_path}: {out}", flush=True)
+    return out
+
+
 def finetune_args(preset: str, overrides: dict | None = None) -> dict:
     """The ``YOLO.train`` args of a fine-tune stage: preset, then :data:`FINETUNE`, then CLI overrides."""
     args = dict(PRESETS[preset]["train"])
@@ -198,6 +210,8 @@ def train(preset: str, run_dir: Path, seed: int, overrides: dict | None = None, 
     if init is not None:
         args = finetune_args(preset, overrides)
         rec = init_record(Path(init), seed, args.get("time"), preset, args)
+        if Path(init).suffix == ".onnx":
+            init = _checkpoint_from_export(Path(init), run_dir, p, rec)
         (run_dir / "init.json").write_text(json.dumps(rec, indent=2, default=str))
         print(f"fine-tuning from {init} {FINETUNE}", flush=True)
         model = YOLO(str(Path(init).resolve()))
@@ -359,8 +373,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--skip-train", action="store_true", help="export/evaluate an existing run only")
     ap.add_argument("--skip-eval", action="store_true")
     ap.add_argument("--init", type=Path, default=None, metavar="WEIGHTS",
-                    help="fine-tune from these .pt weights as a new run in --run-dir (lower lr0, short warm-up); "
-                         "an unfinished run there is resumed instead")
+                    help="fine-tune from these weights as a new run in --run-dir (lower lr0, short warm-up): a .pt "
+                         "checkpoint, or an Ultralytics ONNX export such as the shipped model (its checkpoint is "
+                         "rebuilt first); an unfinished run there is resumed instead")
     ap.add_argument("--reuse-dataset", type=Path, default=None, metavar="DIR",
                     help="symlink this already built dataset as <run-dir>/dataset instead of building one")
     return ap
