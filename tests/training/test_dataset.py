@@ -161,3 +161,46 @@ def test_val_variant_uses_one_sign_origin(small_builds, origin, has_speed_90):
     assert (out["boxes"]["speed_90"] > 0) == has_speed_90  # GTSRB has no speed_90
     assert all(p.name.startswith("Town02") for p in (a / "images" / f"val_{origin}").glob("*.jpg"))
     assert yaml.safe_load((a / f"data_val_{origin}.yaml").read_text())["val"] == f"images/val_{origin}"
+
+
+@pytest.mark.parametrize("settings, expected", [
+    ([], {}),
+    (["downscale_p=0.3", "variants_per_frame=3"], {"downscale_p": 0.3, "variants_per_frame": 3}),
+    (["upscale_range=[1.2, 1.8]", "rare_state_centre=true"], {"upscale_range": (1.2, 1.8), "rare_state_centre": True}),
+])
+def test_dataset_config_from_settings(settings, expected):
+    cfg = ds.dataset_config(3, {"tile": 320}, settings, data_root="/data")
+    assert cfg.seed == 3 and cfg.tile == 320 and cfg.data_root == "/data"
+    for key, value in expected.items():
+        assert getattr(cfg, key) == value
+
+
+@pytest.mark.parametrize("setting", ["seed=4", "no_such_field=1", "downscale_p", "tile=[1"])
+def test_dataset_config_refuses_bad_settings(setting):
+    with pytest.raises(ValueError, match="dataset setting"):
+        ds.dataset_config(0, None, [setting])
+
+
+@needs_data
+def test_shrunk_tiles_keep_most_lights_above_the_floor(tmp_path):
+    """Every object tile shrunk: the centre light is kept at downscale_min_px or more (other lights in a tile
+    may be smaller, so the check is on the share)."""
+    cfg = ds.DatasetConfig(seed=1, negative_tiles=0, variants_per_frame=1, upscale_p=0.0, downscale_p=1.0,
+                           light_centre_p=1.0, signs_per_frame=(0,))
+    ds.build_dataset(tmp_path / "ds", cfg, limit_frames=40)
+    heights = []
+    for f in (tmp_path / "ds" / "labels" / "train").glob("*.txt"):
+        heights += [float(line.split()[4]) * cfg.tile for line in f.read_text().splitlines()
+                    if int(line.split()[0]) < 3]
+    assert heights
+    assert sum(h >= cfg.downscale_min_px - 0.5 for h in heights) / len(heights) > 0.5
+
+
+@needs_data
+def test_rare_state_centre_puts_more_yellow_heads_in_the_tiles(tmp_path):
+    counts = {}
+    for centre in (False, True):
+        cfg = ds.DatasetConfig(seed=0, negative_tiles=0, variants_per_frame=1, signs_per_frame=(0,),
+                               rare_state_centre=centre)
+        counts[centre] = ds.build_dataset(tmp_path / f"ds_{centre}", cfg)["boxes"]["train"]["yellow"]
+    assert counts[True] > counts[False] > 0

@@ -50,6 +50,21 @@ def test_classify_synthetic(name, lamps, expected):
     assert ls.classify_crop(head(lamps)).state == expected, name
 
 
+@pytest.mark.parametrize(
+    "name, height, lamp_hsv, expected",
+    [  # a true-red lamp that JPEG's chroma subsampling left at S 130: lit in a small head, not in a large one
+        ("small_head_desaturated_red", 12, (172, 130, 200), "red"),
+        ("large_head_desaturated_red_is_a_back_plate", 30, (172, 130, 200), None),
+        ("small_head_saturated_red", 12, (176, 230, 240), "red"),
+        ("small_head_dim_red_side_view", 12, (167, 200, 95), None),  # angled heads: V under 150
+    ],
+)
+def test_small_heads_accept_less_saturated_red(name, height, lamp_hsv, expected):
+    img = head([(0.2, lamp_hsv)], h=height, w=max(5, height // 2))
+    assert (height < ls.SMALL_HEAD_PX) == (height == 12)
+    assert ls.classify_crop(img).state == expected, name
+
+
 def test_blue_sky_is_not_a_lamp():
     sky = np.full((20, 8, 3), hsv_colour(110, 200, 230), np.uint8)
     assert ls.classify_crop(sky).state is None
@@ -112,8 +127,9 @@ def test_mask_boxes_tolerates_empty_and_edge_boxes():
 
 @pytest.mark.skipif(not DATA.is_dir(), reason=f"CARLA data pack not present at {DATA}")
 def test_real_carla_counts_regression():
-    """Counts recorded when the rule was tuned on a contact sheet (red 342, yellow 11, green 103,
-    ignored 601 of 1057 boxes); allow a little slack for JPEG decoder differences."""
+    """Counts of the rule as checked on the label sheets (``python -m tls_assist.training.label_sheets``):
+    red 488, yellow 11, green 103, ignored 455 of 1057 boxes (the small-head red rule turned 146 ignored
+    Town03/04 heads into reds); allow a little slack for JPEG decoder differences."""
     counts: Counter = Counter()
     for lp in sorted((DATA / "labels").glob("*.txt")):
         rows = [l.split() for l in lp.read_text().splitlines() if l.strip() and l.split()[0] == "3"]
@@ -124,7 +140,7 @@ def test_real_carla_counts_regression():
         for r in rows:
             counts[ls.classify_box(im, ls.yolo_to_xyxy(r[1:], W, H)).state] += 1
     assert sum(counts.values()) == 1057
-    expected = {"red": 342, "yellow": 11, "green": 103, None: 601}
+    expected = {"red": 488, "yellow": 11, "green": 103, None: 455}
     for k, v in expected.items():
         assert abs(counts[k] - v) <= max(2, 0.03 * v), (k, counts[k], v)
     assert counts["off"] == 0

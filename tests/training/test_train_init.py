@@ -40,6 +40,19 @@ def test_parse_init_and_command_line(tmp_path):
     assert tr.command_line(b) == "tls-assist train --preset cpu --seed 0 --run-dir runs/x"
 
 
+def test_dataset_settings_reach_the_command_line():
+    a = tr.parse_args(["--init", str(tr.DEFAULT_ONNX), "--dataset-set", "downscale_p=0.3",
+                       "--dataset-set", "rare_state_centre=true", "--run-dir", "runs/ms"])
+    assert a.dataset_set == ["downscale_p=0.3", "rare_state_centre=true"]
+    assert "--dataset-set downscale_p=0.3 --dataset-set rare_state_centre=true" in tr.command_line(a)
+
+
+def test_bad_dataset_setting_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as e:
+        tr.parse_args(["--dataset-set", "downscale=0.3"])
+    assert e.value.code == 2 and "--dataset-set" in capsys.readouterr().err
+
+
 def test_parse_init_missing_file_errors(tmp_path):
     with pytest.raises(SystemExit):
         tr.parse_args(["--init", str(tmp_path / "nope.pt")])

@@ -20,6 +20,7 @@ from tls_assist.evaluation.metrics import ImageData, box_iou, match_image
 CONFUSION_IOU = 0.3
 CELL = 112  # px per crop on the sheet
 CAPTION_H = 26
+OUTLINE = {"miss": (0, 220, 255), "false_alarm": (40, 40, 255), "label": (80, 220, 80)}  # BGR, by case kind
 
 
 @dataclass(frozen=True)
@@ -89,7 +90,8 @@ def _crop(image: np.ndarray, box: Sequence[float], colour: tuple[int, int, int])
 
 def render_sheet(cases: Sequence[ErrorCase], images: dict[str, np.ndarray], title: str, columns: int = 10,
                  limit: int = 120) -> np.ndarray:
-    """One BGR image: a title bar, then a grid of captioned crops (misses outlined yellow, false alarms red)."""
+    """One BGR image: a title bar, then a grid of captioned crops (misses outlined yellow, false alarms red,
+    labels under review green). A case is anything with ``kind``, ``image``, ``box`` and ``caption()``."""
     shown = list(cases)[:limit]
     rows = max(1, -(-len(shown) // columns))
     sheet = np.full((30 + rows * (CELL + CAPTION_H), columns * CELL, 3), 32, np.uint8)
@@ -98,7 +100,7 @@ def render_sheet(cases: Sequence[ErrorCase], images: dict[str, np.ndarray], titl
     for i, case in enumerate(shown):
         r, c = divmod(i, columns)
         y, x = 30 + r * (CELL + CAPTION_H), c * CELL
-        colour = (0, 220, 255) if case.kind == "miss" else (40, 40, 255)
+        colour = OUTLINE.get(case.kind, OUTLINE["false_alarm"])
         sheet[y:y + CELL, x:x + CELL] = _crop(images[case.image], case.box, colour)
         for k, line in enumerate(case.caption()):
             cv2.putText(sheet, line, (x + 3, y + CELL + 11 + 12 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.36,

@@ -2,7 +2,7 @@
 
 Layout written under ``out_dir`` (standard Ultralytics YOLO dataset)::
 
-    images/train/*.jpg   labels/train/*.txt    320x320 tiles (native scale and 1.5-2x upscaled), Town01/03/04
+    images/train/*.jpg   labels/train/*.txt    320x320 tiles (native scale, 1.5-2x upscaled, optionally shrunk), Town01/03/04
     images/val_tiles/    labels/val_tiles/     320x320 tiles from Town02 (validation during training)
     images/val/          labels/val/           full 640x380 Town02 frames (final held-out evaluation)
     data.yaml            train + val_tiles (class names quoted: ``off`` unquoted is a YAML boolean)
@@ -64,9 +64,17 @@ class DatasetConfig:
     tiles_per_variant: int = 1  # object-centred tiles per composite
     upscale_p: float = 0.5  # share of object tiles cut at 1.5-2x
     upscale_range: tuple = (1.5, 2.0)
+    # share of object tiles cut from a larger window and shrunk (Town01's near lights, >100 px, seen at the
+    # 15-50 px they have farther away); 0 keeps the draws, and so the dataset, of a build without it
+    downscale_p: float = 0.0
+    downscale_range: tuple = (0.35, 0.7)
+    downscale_min_px: float = 15.0  # a shrunk tile keeps its centre object at least this tall
     negative_tiles: int = 200  # random tiles (any content) from training frames, extra
     light_centre_p: float = 0.6  # an object tile centres on a light (if the frame has one) with this chance
     rare_state_variants: dict = field(default_factory=lambda: {"yellow": 6, "green": 3})  # oversample frames
+    # the extra variants of an oversampled frame centre their tile on a light of the rare state (otherwise the
+    # frame's many reds take most of them); False keeps the draws of a build without it
+    rare_state_centre: bool = False
     val_tiles_per_frame: int = 1
     signs_per_frame: tuple = (0, 1, 1, 2, 2, 3)  # drawn uniformly
     gtsrb_val_fraction: float = 0.2
@@ -76,6 +84,28 @@ class DatasetConfig:
 
     def to_json(self) -> dict:
         return asdict(self)
+
+
+def dataset_config(seed: int, preset: dict | None = None, settings: Sequence[str] = (),
+                   data_root: str | None = None) -> DatasetConfig:
+    """A :class:`DatasetConfig` from a preset's ``dataset`` dict and ``KEY=VALUE`` settings (values read as
+    YAML; lists become tuples). An unknown key or unreadable value raises ``ValueError`` naming it."""
+    import dataclasses
+
+    import yaml
+
+    fields = {f.name for f in dataclasses.fields(DatasetConfig)} - {"seed", "data_root"}
+    values = dict(preset or {})
+    for item in settings:
+        key, sep, raw = item.partition("=")
+        if not sep or key not in fields:
+            raise ValueError(f"dataset setting {item!r}: expected KEY=VALUE with KEY one of {sorted(fields)}")
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            raise ValueError(f"dataset setting {item!r}: {raw!r} is not a YAML value") from None
+        values[key] = tuple(value) if isinstance(value, list) else value
+    return DatasetConfig(seed=seed, **values, **({"data_root": data_root} if data_root else {}))
 
 
 @dataclass
@@ -231,7 +261,12 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
             box_counts[split][c] += 1
 
     def pick_scale() -> float:
-        return float(rng.uniform(*cfg.upscale_range)) if rng.random() < cfg.upscale_p else 1.0
+        r = rng.random()
+        if r < cfg.upscale_p:
+            return float(rng.uniform(*cfg.upscale_range))
+        if r < cfg.upscale_p + cfg.downscale_p:
+            return float(rng.uniform(*cfg.downscale_range))
+        return 1.0
 
     for stem in stems:
         fstats: Counter = Counter()
@@ -257,6 +292,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
             continue
         states = {c for c, _ in fr.boxes}
         n_var = max([cfg.variants_per_frame] + [cfg.rare_state_variants.get(c, 0) for c in states])
+        rare = [b for b in fr.boxes if cfg.rare_state_variants.get(b[0], 0) > cfg.variants_per_frame]
         for v in range(n_var):
             n = int(rng.choice(cfg.signs_per_frame))
             img, placed = compose.compose_frame(fr.image, sources["train"], rng, n, avoid)
@@ -264,10 +300,17 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
             for p in placed:
                 origin_counts["train"][p.origin] += 1
             for k in range(cfg.tiles_per_variant):
-                size = cfg.tile / pick_scale()
+                scale = pick_scale()
                 pool = fr.boxes if (fr.boxes and rng.random() < cfg.light_centre_p) else boxes
-                win = (_object_window(rng, pool[int(rng.integers(len(pool)))][1], W, H, size) if pool
-                       else _random_window(rng, W, H, size))
+                if cfg.rare_state_centre and rare and v >= cfg.variants_per_frame:
+                    pool = rare
+                if pool:
+                    centre = pool[int(rng.integers(len(pool)))][1]
+                    if scale < 1.0:
+                        scale = min(1.0, max(scale, cfg.downscale_min_px / max(centre[3] - centre[1], 1.0)))
+                    win = _object_window(rng, centre, W, H, cfg.tile / scale)
+                else:
+                    win = _random_window(rng, W, H, cfg.tile / scale)
                 t, tb = cut_tile(img, boxes, win, cfg.tile, cfg.min_visible, cfg.min_box_px)
                 save("train", f"{stem}_v{v}_t{k}", t, tb)
     # extra random (mostly negative) tiles from training frames, native scale, no composites
@@ -307,10 +350,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(description="build the tls-assist YOLO dataset")
     ap.add_argument("out_dir")
-    ap.add_argument("--data-root", default=DatasetConfig.data_root)
+    ap.add_argument("--data-root", default=None, help="the data packs (default: $TLS_ASSIST_DATA or shared/data)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a DatasetConfig field, e.g. downscale_p=0.3 (repeatable)")
     a = ap.parse_args(argv)
-    stats = build_dataset(a.out_dir, DatasetConfig(data_root=a.data_root, seed=a.seed))
+    try:
+        cfg = dataset_config(a.seed, None, a.set, a.data_root)
+    except ValueError as e:
+        ap.error(str(e))
+    stats = build_dataset(a.out_dir, cfg)
     print(json.dumps({k: stats[k] for k in ("images", "boxes", "light_states_all_frames")}, indent=2))
     return 0
 

@@ -36,7 +36,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from tls_assist.training.dataset import DatasetConfig, build_dataset
+from tls_assist.training.dataset import build_dataset, dataset_config
 from tls_assist.types import ALL_CLASSES
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -182,7 +182,7 @@ def finetune_args(preset: str, overrides: dict | None = None) -> dict:
 
 
 def train(preset: str, run_dir: Path, seed: int, overrides: dict | None = None, threads: int | None = None,
-          data_root: str | None = None, init: Path | None = None) -> Path:
+          data_root: str | None = None, init: Path | None = None, dataset_settings: Sequence[str] = ()) -> Path:
     """Build the dataset if missing, train (or resume) and return the path of best.pt. With ``init`` a new run
     fine-tunes from those weights (see :data:`FINETUNE`); an unfinished run in ``run_dir`` is resumed as usual."""
     p = PRESETS[preset]
@@ -191,7 +191,7 @@ def train(preset: str, run_dir: Path, seed: int, overrides: dict | None = None, 
     ds_dir = run_dir / "dataset"
     if not (ds_dir / "stats.json").exists():
         t0 = time.time()
-        cfg = DatasetConfig(seed=seed, **p["dataset"], **({"data_root": data_root} if data_root else {}))
+        cfg = dataset_config(seed, p["dataset"], dataset_settings, data_root)
         build_dataset(ds_dir, cfg)
         print(f"dataset built in {time.time() - t0:.0f}s -> {ds_dir}", flush=True)
     YOLO = _import_ultralytics(threads or p["threads"])
@@ -376,6 +376,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="fine-tune from these weights as a new run in --run-dir (lower lr0, short warm-up): a .pt "
                          "checkpoint, or an Ultralytics ONNX export such as the shipped model (its checkpoint is "
                          "rebuilt first); an unfinished run there is resumed instead")
+    ap.add_argument("--dataset-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a field of the preset's dataset (DatasetConfig), e.g. downscale_p=0.3; repeatable")
     ap.add_argument("--reuse-dataset", type=Path, default=None, metavar="DIR",
                     help="symlink this already built dataset as <run-dir>/dataset instead of building one")
     return ap
@@ -388,6 +390,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         a.preset = "cpu"
     if a.init is not None and not a.init.is_file():
         ap.error(f"--init: no such weights file: {a.init}")
+    try:
+        dataset_config(a.seed, PRESETS[a.preset]["dataset"], a.dataset_set)
+    except ValueError as e:
+        ap.error(f"--dataset-set: {e}")
     return a
 
 
@@ -396,6 +402,7 @@ def command_line(a: argparse.Namespace) -> str:
     parts = [f"tls-assist train --preset {a.preset} --seed {a.seed}"]
     if a.init is not None:
         parts.append(f"--init {a.init}")
+    parts.extend(f"--dataset-set {item}" for item in a.dataset_set)
     if a.reuse_dataset is not None:
         parts.append(f"--reuse-dataset {a.reuse_dataset}")
     parts.append(f"--run-dir {a.run_dir}")
@@ -417,7 +424,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.time()
     best = run_dir / "train" / "weights" / "best.pt"
     if not a.skip_train:
-        best = train(a.preset, run_dir, a.seed, overrides, a.threads, a.data_root, a.init)
+        best = train(a.preset, run_dir, a.seed, overrides, a.threads, a.data_root, a.init, a.dataset_set)
     train_s = time.time() - t0
     onnx_path = export_onnx(best, a.out, p["eval_imgsz"], p["threads"])
     size_mb = onnx_path.stat().st_size / 1e6
@@ -441,7 +448,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not a.skip_eval:
         from tls_assist.training.dataset import build_val_variant
 
-        ds_cfg = DatasetConfig(seed=a.seed, **p["dataset"], **({"data_root": a.data_root} if a.data_root else {}))
+        ds_cfg = dataset_config(a.seed, p["dataset"], a.dataset_set, a.data_root)
         for origin in ("gtsrb", "icon"):
             if not (run_dir / "dataset" / f"data_val_{origin}.yaml").exists():
                 build_val_variant(run_dir / "dataset", origin, ds_cfg)

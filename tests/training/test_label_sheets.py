@@ -1,0 +1,28 @@
+"""Label sheets for the check by eye of the derived light states (real CARLA frames)."""
+
+from pathlib import Path
+
+import cv2
+import pytest
+
+from tls_assist.training import label_sheets
+from tls_assist.training.dataset import default_data_root
+
+DATA = Path(default_data_root())
+needs_data = pytest.mark.skipif(not (DATA / "carla_od" / "images").is_dir(), reason=f"no CARLA pack at {DATA}")
+
+
+@needs_data
+def test_every_light_box_of_the_town_is_on_a_page(tmp_path):
+    summary = label_sheets.write_label_sheets(tmp_path, DATA, ["Town02"])
+    assert summary["counts"] == {"red": 91, "yellow": 3, "green": 13, "ignored": 19}  # the held-out town
+    pages = {Path(p).name for p in summary["sheets"]}
+    assert pages == {"labels_red_1.png", "labels_yellow_1.png", "labels_green_1.png", "labels_ignored_1.png"}
+    sheet = cv2.imread(str(tmp_path / "labels_red_1.png"))
+    rows = -(-91 // 10)
+    assert sheet.shape[0] == 30 + rows * (112 + 26) and sheet.shape[1] == 10 * 112
+
+
+def test_caption_names_the_frame_and_the_label_line():
+    case = label_sheets.LabelCase("Town03_014020.jpg", (1.0, 2.0, 10.0, 17.0), "red", 8)
+    assert case.caption() == ("Town03_014020", "#8 h 15px")

@@ -1,0 +1,92 @@
+"""Contact sheets of the derived light-state labels, for the check by eye the dataset's labels need: every CARLA
+``traffic_light`` box of the chosen towns, grouped by the state :mod:`lamp_state` gives it (``ignored`` = no
+readable lit lamp, masked out of the training images), 100 crops per page, largest first.
+
+    python -m tls_assist.training.label_sheets runs/label_sheets --towns Town01 Town03 Town04
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+
+from tls_assist.evaluation.contact_sheet import render_sheet
+from tls_assist.training import lamp_state
+from tls_assist.training.dataset import CARLA_TRAFFIC_LIGHT, default_data_root, list_carla, read_yolo_labels
+
+GROUPS = (*lamp_state.STATES, "ignored")
+PER_PAGE = 100
+
+
+@dataclass(frozen=True)
+class LabelCase:
+    """One labelled box on a sheet (``render_sheet`` draws any case with these fields)."""
+
+    image: str
+    box: tuple[float, float, float, float]
+    state: str
+    index: int  # the box's line in the frame's label file, so a correction can name it
+    kind: str = "label"
+
+    @property
+    def height_px(self) -> float:
+        return self.box[3] - self.box[1]
+
+    def caption(self) -> tuple[str, str]:
+        return f"{self.image.removesuffix('.jpg')}", f"#{self.index} h {self.height_px:.0f}px"
+
+
+def light_labels(data_root: str | Path, towns: Sequence[str]) -> tuple[list[LabelCase], dict[str, object]]:
+    """Every traffic-light box of ``towns`` with its derived state, and the frames' pixels (BGR) by name."""
+    root = Path(data_root) / "carla_od"
+    cases, pixels = [], {}
+    for stem in list_carla(data_root):
+        if stem.split("_")[0] not in towns:
+            continue
+        image = cv2.imread(str(root / "images" / f"{stem}.jpg"), cv2.IMREAD_COLOR)
+        if image is None:
+            raise FileNotFoundError(root / "images" / f"{stem}.jpg")
+        H, W = image.shape[:2]
+        for index, (cls, row) in enumerate(read_yolo_labels(root / "labels" / f"{stem}.txt")):
+            box = lamp_state.yolo_to_xyxy(row, W, H)
+            if cls != CARLA_TRAFFIC_LIGHT or box[2] <= box[0] or box[3] <= box[1]:
+                continue
+            state = lamp_state.classify_box(image, box).state or "ignored"
+            cases.append(LabelCase(f"{stem}.jpg", tuple(float(v) for v in box), state, index))
+            pixels[f"{stem}.jpg"] = image
+    return cases, pixels
+
+
+def write_label_sheets(out_dir: Path, data_root: str | Path, towns: Sequence[str]) -> dict[str, object]:
+    cases, pixels = light_labels(data_root, towns)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary: dict[str, object] = {"towns": list(towns), "counts": {}, "sheets": []}
+    for group in GROUPS:
+        chosen = sorted((c for c in cases if c.state == group), key=lambda c: -c.height_px)
+        summary["counts"][group] = len(chosen)
+        pages = -(-len(chosen) // PER_PAGE)
+        for page, start in enumerate(range(0, len(chosen), PER_PAGE)):
+            path = out_dir / f"labels_{group}_{page + 1}.png"
+            title = f"{'+'.join(towns)}: {group} labels, page {page + 1} of {pages}"
+            cv2.imwrite(str(path), render_sheet(chosen[start:start + PER_PAGE], pixels, title, limit=PER_PAGE))
+            summary["sheets"].append(str(path))
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("out_dir", type=Path)
+    ap.add_argument("--data-root", default=None, help="the data packs (default: $TLS_ASSIST_DATA or shared/data)")
+    ap.add_argument("--towns", nargs="+", default=["Town01", "Town03", "Town04"])
+    a = ap.parse_args(argv)
+    print(json.dumps(write_label_sheets(a.out_dir, a.data_root or default_data_root(), a.towns), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
