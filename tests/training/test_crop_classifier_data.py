@@ -5,10 +5,18 @@ import shutil
 
 import numpy as np
 
-from tls_assist.training.crop_classifier import CROP_SIZE, FAMILIES, collect_crops, confusion
+from pathlib import Path
+
+import pytest
+
+from tls_assist.errors import ModelError
+from tls_assist.training.crop_classifier import (CROP_SIZE, FAMILIES, collect_crops, confusion,
+                                                 real_light_crops)
+from tls_assist.training.dataset import default_data_root
+from tls_assist.types import ALL_CLASSES, Detection
 
 CLASSES = FAMILIES["signs"]
-from tls_assist.types import ALL_CLASSES, Detection
+DATA = Path(default_data_root())
 
 
 class OneFalseAlarm:
@@ -57,3 +65,21 @@ def test_confusion_counts_and_accuracy():
     assert report["accuracy"] == 0.75
     assert report["per_class"]["stop"] == {"n": 2, "recall": 0.5}
     assert report["per_class"]["speed_30"]["recall"] is None
+
+
+@pytest.mark.skipif(not (DATA / "tl_crops" / "manifest.csv").is_file(), reason=f"no tl_crops pack under {DATA}")
+@pytest.mark.parametrize("split, copies, expected", [
+    ("test", 1, {"red": 181, "yellow": 9, "green": 107}),  # the package's own test split: held out
+    ("train", 2, {"red": 2 * 723, "yellow": 2 * 35, "green": 2 * 429}),
+])
+def test_real_light_crops_follow_the_package_split(split, copies, expected):
+    classes = FAMILIES["lights"]
+    x, y, counts = real_light_crops(DATA, split, classes, np.random.default_rng(0), copies, 0.12)
+    assert x.shape == (sum(expected.values()), 3, CROP_SIZE, CROP_SIZE) and counts["real_photo"] == len(y)
+    assert {c: int((y == classes.index(c)).sum()) for c in expected} == expected
+    assert 0.0 <= float(x.min()) and float(x.max()) <= 1.0
+
+
+def test_real_light_crops_without_the_pack_say_what_to_do(tmp_path):
+    with pytest.raises(ModelError, match="--real-crops none"):
+        real_light_crops(tmp_path, "train", FAMILIES["lights"], np.random.default_rng(0), 1, 0.0)

@@ -14,6 +14,9 @@ held-out town with held-out GTSRB tracks for the report), all cut by the same ``
 * ``background``: the detector's own false alarms of the family on those images (hard negatives: red patches,
   windows, tail lights), the labelled objects of the other family, and random boxes away from any object.
 
+The light classifier also learns from real photos (``tl_crops``, the package's train split; its test split is
+reported as ``val_real``), so that a real head is not taken for background.
+
 Augmentation imitates what the detector hands over at run time: small signs upscaled (random down-then-up
 sampling), blur, brightness / contrast / colour shifts (never the hue: it is the light's state), slight
 rotation; never a mirror (digits and the yield triangle are not symmetric). The last epoch is kept (no selection on the held-out set).
@@ -45,6 +48,7 @@ CROP_SIZE = 40
 CONTEXT = 1.25  # crop side = 1.25 x the box's longer side: the sign's rim and a little of what surrounds it
 JITTER = 0.12  # centre shift and scale change, as a share of the box side
 POSITIVE_COPIES = 4
+REAL_COPIES = 2  # each real photo twice (once jittered): ~1/3 of the light positives, CARLA keeps the majority
 RECIPE = {"crop_size": CROP_SIZE, "context": CONTEXT, "jitter": JITTER, "positive_copies": POSITIVE_COPIES,
           "epochs": 14, "batch": 128, "lr": 2e-3, "weight_decay": 1e-4, "hard_negative_conf": 0.05,
           "random_backgrounds_per_image": 1}
@@ -114,6 +118,34 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
             crops.append(crop_batch(image, boxes, CROP_SIZE, CONTEXT).astype(np.float16))
             labels.extend(cls)
     return np.concatenate(crops), np.array(labels, np.int64), counts
+
+
+def real_light_crops(data_root: Path, split: str, classes: Sequence[str], rng: np.random.Generator, copies: int,
+                     jitter: float) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Crops of real traffic-light photos (the ``tl_crops`` pack: tightly cropped heads, ``manifest.csv`` with
+    the package's own train / test split), cut like a detection of the whole head."""
+    import csv
+
+    root = Path(data_root) / "tl_crops"
+    manifest = root / "manifest.csv"
+    if not manifest.is_file():
+        raise ModelError(f"no {manifest}: point --data-root at the data packs or pass --real-crops none")
+    crops, labels = [], []
+    with open(manifest, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["package_split"] == split and r["cls"] in classes]
+    for row in rows:
+        bgr = cv2.imread(str(root / row["file"]), cv2.IMREAD_COLOR)
+        if bgr is None:
+            continue
+        image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        h, w = image.shape[:2]
+        boxes = [(0.0, 0.0, float(w), float(h))]
+        boxes += [_jitter(boxes[0], rng, jitter) for _ in range(copies - 1)]
+        crops.append(crop_batch(image, boxes, CROP_SIZE, CONTEXT).astype(np.float16))
+        labels += [list(classes).index(row["cls"])] * len(boxes)
+    if not crops:
+        raise ModelError(f"{manifest} lists no readable {split} crops of {list(classes)}")
+    return np.concatenate(crops), np.array(labels, np.int64), {"real_photo": len(labels)}
 
 
 def build_net(n_classes: int):
@@ -237,6 +269,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="detector whose false alarms become hard negatives (default: the shipped int8 build)")
     ap.add_argument("--out", type=Path, default=None,
                     help="ONNX file (default: tls_assist/models/<sign|light>_classifier.onnx)")
+    ap.add_argument("--real-crops", choices=("tl_crops", "none"), default="tl_crops",
+                    help="lights only: add the real photos of the tl_crops pack (its train split; its test split "
+                         "is reported as val_real)")
+    ap.add_argument("--data-root", type=Path, default=None,
+                    help="the data packs (default: $TLS_ASSIST_DATA or shared/data beside the checkout)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, default=RECIPE["epochs"])
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -263,20 +300,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     data = {s: collect_crops(a.dataset / "images" / s, a.dataset / "labels" / s, classes, detector, rng,
                              POSITIVE_COPIES if s == "train" else 1, JITTER if s == "train" else 0.0)
             for s in ("train", "val")}
-    print(f"crops: train {len(data['train'][1])} {data['train'][2]}, val {len(data['val'][1])} {data['val'][2]} "
-          f"({time.time() - t0:.0f} s)", flush=True)
+    real = a.family == "lights" and a.real_crops != "none"
+    if real:
+        from tls_assist.training.dataset import default_data_root
+
+        root = a.data_root or Path(default_data_root())
+        x, y, c = real_light_crops(root, "train", classes, rng, REAL_COPIES, JITTER)
+        data["train"] = (np.concatenate([data["train"][0], x]), np.concatenate([data["train"][1], y]),
+                         {**data["train"][2], **c})
+        data["val_real"] = real_light_crops(root, "test", classes, rng, 1, 0.0)
+    print("crops: " + ", ".join(f"{s} {len(d[1])} {d[2]}" for s, d in data.items())
+          + f" ({time.time() - t0:.0f} s)", flush=True)
     net = train(data["train"][0], data["train"][1], len(classes), a.seed, a.epochs, a.threads,
                 COLOUR_AUGMENT[a.family], log=lambda m: print(m, flush=True))
     report = {"recipe": {**RECIPE, "family": a.family, "epochs": a.epochs, "seed": a.seed, "classes": list(classes),
                          "colour_augment": COLOUR_AUGMENT[a.family], "dataset": str(a.dataset),
-                         "detector": str(a.detector)},
+                         "detector": str(a.detector), "real_crops": a.real_crops if real else "none",
+                         **({"real_copies": REAL_COPIES} if real else {})},
               "crops": {s: {"n": int(len(d[1])), **d[2]} for s, d in data.items()},
-              "val": confusion(data["val"][1], predict(net, data["val"][0]), classes),
+              **{s: confusion(d[1], predict(net, d[0]), classes) for s, d in data.items() if s != "train"},
               "train_seconds": round(time.time() - t0)}
     export(net, out, classes, a.family)
     report_path = a.report or out.with_suffix(".json")
     report_path.write_text(json.dumps(report, indent=2) + "\n")
-    print(json.dumps(report["val"], indent=1))
+    print(json.dumps({s: report[s] for s in data if s != "train"}, indent=1))
     print(f"wrote {out} and {report_path}")
     return 0
 
