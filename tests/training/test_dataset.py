@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
@@ -204,3 +205,15 @@ def test_rare_state_centre_puts_more_yellow_heads_in_the_tiles(tmp_path):
                                rare_state_centre=centre)
         counts[centre] = ds.build_dataset(tmp_path / f"ds_{centre}", cfg)["boxes"]["train"]["yellow"]
     assert counts[True] > counts[False] > 0
+
+
+@needs_data
+def test_scaled_variant_halves_the_frames_and_keeps_the_labels(small_builds):
+    a = small_builds[0]
+    info = ds.build_scaled_variant(a, 0.5)
+    assert info["split"] == "val_x0.5" and info["images"] == len(list((a / "images" / "val").glob("*.jpg")))
+    for src in sorted((a / "images" / "val").glob("*.jpg")):
+        full, half = cv2.imread(str(src)), cv2.imread(str(a / "images" / "val_x0.5" / src.name))
+        assert half.shape[:2] == (round(full.shape[0] / 2), round(full.shape[1] / 2))
+    assert _read_labels(a, "val_x0.5") == _read_labels(a, "val")
+    assert yaml.safe_load((a / "data_val_x0.5.yaml").read_text())["val"] == "images/val_x0.5"

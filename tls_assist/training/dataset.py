@@ -354,6 +354,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a DatasetConfig field, e.g. downscale_p=0.3 (repeatable)")
+    ap.add_argument("--val-variants", action="store_true",
+                    help="also write the extra held-out sets: signs of one origin (data_val_icon.yaml, "
+                         "data_val_gtsrb.yaml) and the frames at half size (data_val_x0.5.yaml)")
     a = ap.parse_args(argv)
     try:
         cfg = dataset_config(a.seed, None, a.set, a.data_root)
@@ -361,7 +364,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(str(e))
     stats = build_dataset(a.out_dir, cfg)
     print(json.dumps({k: stats[k] for k in ("images", "boxes", "light_states_all_frames")}, indent=2))
+    if a.val_variants:
+        build_val_variants(a.out_dir, cfg)
     return 0
+
+
+def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: bool = False) -> None:
+    """The extra held-out sets :func:`build_val_variant` (per sign origin) and :func:`build_scaled_variant`."""
+    ds_dir = Path(ds_dir)
+    for origin in ("gtsrb", "icon"):
+        if not (only_missing and (ds_dir / f"data_val_{origin}.yaml").exists()):
+            build_val_variant(ds_dir, origin, cfg)
+    if not (only_missing and (ds_dir / "data_val_x0.5.yaml").exists()):
+        build_scaled_variant(ds_dir, 0.5)
 
 
 
@@ -402,6 +417,36 @@ def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None
         counts.update(c for c, _ in boxes)
     write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
     return {"split": split, "images": n_img, "boxes": {c: counts.get(c, 0) for c in ALL_CLASSES}}
+
+
+def build_scaled_variant(ds_dir: str | Path, scale: float, source: str = "val") -> dict:
+    """The held-out frames of ``images/<source>`` resized by ``scale`` (INTER_AREA), labels unchanged (YOLO
+    labels are relative), as ``images/val_x<scale>`` and ``data_val_x<scale>.yaml``: at 0.5 the held-out
+    town's 15-50 px lights become the 8-25 px lights a 10-15 px target needs, of which the full-size frames
+    hold one."""
+    ds_dir = Path(ds_dir)
+    split = f"val_x{scale:g}"
+    for sub in ("images", "labels", "origins"):
+        if (ds_dir / sub / source).is_dir():
+            d = ds_dir / sub / split
+            if d.exists():
+                shutil.rmtree(d)
+            d.mkdir(parents=True)
+    n_img = 0
+    for path in sorted((ds_dir / "images" / source).glob("*.jpg")):
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if img is None:
+            raise FileNotFoundError(path)
+        size = (max(1, round(img.shape[1] * scale)), max(1, round(img.shape[0] * scale)))
+        cv2.imwrite(str(ds_dir / "images" / split / path.name), cv2.resize(img, size, interpolation=cv2.INTER_AREA),
+                    [cv2.IMWRITE_JPEG_QUALITY, 95])
+        for sub in ("labels", "origins"):
+            label = ds_dir / sub / source / f"{path.stem}.txt"
+            if label.is_file():
+                shutil.copy(label, ds_dir / sub / split / label.name)
+        n_img += 1
+    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
+    return {"split": split, "images": n_img, "scale": scale}
 
 
 if __name__ == "__main__":

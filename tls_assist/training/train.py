@@ -446,12 +446,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if len(lines) > 1:  # Ultralytics' cumulative `time` column (seconds of training incl. per-epoch val)
             extra["train_seconds"] = round(float(lines[-1].split(",")[1]))
     if not a.skip_eval:
-        from tls_assist.training.dataset import build_val_variant
+        from tls_assist.training.dataset import build_val_variants
 
-        ds_cfg = dataset_config(a.seed, p["dataset"], a.dataset_set, a.data_root)
-        for origin in ("gtsrb", "icon"):
-            if not (run_dir / "dataset" / f"data_val_{origin}.yaml").exists():
-                build_val_variant(run_dir / "dataset", origin, ds_cfg)
+        build_val_variants(run_dir / "dataset", dataset_config(a.seed, p["dataset"], a.dataset_set, a.data_root),
+                           only_missing=True)
         extra["metrics_onnx"] = evaluate(onnx_path, run_dir, p["eval_imgsz"], p["train"]["imgsz"], p["threads"])
         frames = sorted((run_dir / "dataset" / "images" / "val").glob("*.jpg"))[::40][:5]
         extra["onnx_check"] = onnx_consistency(onnx_path, best, frames, p["eval_imgsz"], p["threads"])
