@@ -215,7 +215,7 @@ def train(x: np.ndarray, y: np.ndarray, n_classes: int, seed: int, epochs: int, 
             loss.backward()
             opt.step()
             sched.step()
-            total += float(loss) * len(idx)
+            total += float(loss.detach()) * len(idx)
             correct += int((out.argmax(1) == yt[idx]).sum())
         log(f"epoch {epoch + 1}/{epochs}: loss {total / len(xt):.4f}, train accuracy {correct / len(xt):.4f} "
             f"({time.time() - t0:.0f} s)")
