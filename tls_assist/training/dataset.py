@@ -379,7 +379,6 @@ def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: boo
         build_scaled_variant(ds_dir, 0.5)
 
 
-
 def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None = None) -> dict:
     """Extra held-out set inside an existing dataset: all Town02 frames (their derived light labels) with
     signs only from ``origin`` ("gtsrb" = held-out GTSRB tracks, "icon" = icons). Written as
