@@ -126,25 +126,35 @@ def read_yolo_labels(path: Path) -> list[tuple[int, list[float]]]:
     return rows
 
 
-def load_carla_frame(images_dir: Path, labels_dir: Path, stem: str, stats: Counter | None = None) -> Frame:
-    """Read one CARLA frame, derive light states, mask ignored lights and untyped signs."""
-    im = cv2.imread(str(images_dir / f"{stem}.jpg"), cv2.IMREAD_COLOR)
-    if im is None:
-        raise FileNotFoundError(images_dir / f"{stem}.jpg")
-    H, W = im.shape[:2]
-    boxes, ignore = [], []
-    for cls, row in read_yolo_labels(labels_dir / f"{stem}.txt"):
+def carla_boxes(image_bgr: np.ndarray, label_path: Path) -> list[tuple[int, int, tuple[int, int, int, int], str | None]]:
+    """The traffic-light and traffic-sign boxes of one CARLA frame: (label line, CARLA class, integer pixel box,
+    lamp state; None for signs and for lights without a readable lit lamp). Empty boxes are left out. The one
+    reading of the labels that the dataset and the label sheets share."""
+    H, W = image_bgr.shape[:2]
+    out = []
+    for index, (cls, row) in enumerate(read_yolo_labels(label_path)):
         if cls not in (CARLA_TRAFFIC_LIGHT, CARLA_TRAFFIC_SIGN):
             continue
         b = lamp_state.yolo_to_xyxy(row, W, H)
         if b[2] <= b[0] or b[3] <= b[1]:
             continue
+        state = lamp_state.classify_box(image_bgr, b).state if cls == CARLA_TRAFFIC_LIGHT else None
+        out.append((index, cls, b, state))
+    return out
+
+
+def load_carla_frame(images_dir: Path, labels_dir: Path, stem: str, stats: Counter | None = None) -> Frame:
+    """Read one CARLA frame, derive light states, mask ignored lights and untyped signs."""
+    im = cv2.imread(str(images_dir / f"{stem}.jpg"), cv2.IMREAD_COLOR)
+    if im is None:
+        raise FileNotFoundError(images_dir / f"{stem}.jpg")
+    boxes, ignore = [], []
+    for _, cls, b, st in carla_boxes(im, labels_dir / f"{stem}.txt"):
         if cls == CARLA_TRAFFIC_SIGN:
             ignore.append(b)
             if stats is not None:
                 stats["carla_sign_masked"] += 1
             continue
-        st = lamp_state.classify_box(im, b).state
         if stats is not None:
             stats[f"light_{st}"] += 1
         if st is None:

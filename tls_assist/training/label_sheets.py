@@ -17,7 +17,7 @@ import cv2
 
 from tls_assist.evaluation.contact_sheet import render_sheet
 from tls_assist.training import lamp_state
-from tls_assist.training.dataset import CARLA_TRAFFIC_LIGHT, default_data_root, list_carla, read_yolo_labels
+from tls_assist.training.dataset import CARLA_TRAFFIC_LIGHT, carla_boxes, default_data_root, list_carla
 
 GROUPS = (*lamp_state.STATES, "ignored")
 PER_PAGE = 100
@@ -51,14 +51,10 @@ def light_labels(data_root: str | Path, towns: Sequence[str]) -> tuple[list[Labe
         image = cv2.imread(str(root / "images" / f"{stem}.jpg"), cv2.IMREAD_COLOR)
         if image is None:
             raise FileNotFoundError(root / "images" / f"{stem}.jpg")
-        H, W = image.shape[:2]
-        for index, (cls, row) in enumerate(read_yolo_labels(root / "labels" / f"{stem}.txt")):
-            box = lamp_state.yolo_to_xyxy(row, W, H)
-            if cls != CARLA_TRAFFIC_LIGHT or box[2] <= box[0] or box[3] <= box[1]:
-                continue
-            state = lamp_state.classify_box(image, box).state or "ignored"
-            cases.append(LabelCase(f"{stem}.jpg", tuple(float(v) for v in box), state, index))
-            pixels[f"{stem}.jpg"] = image
+        for index, cls, box, state in carla_boxes(image, root / "labels" / f"{stem}.txt"):
+            if cls == CARLA_TRAFFIC_LIGHT:
+                cases.append(LabelCase(f"{stem}.jpg", tuple(float(v) for v in box), state or "ignored", index))
+                pixels[f"{stem}.jpg"] = image
     return cases, pixels
 
 
