@@ -83,13 +83,20 @@ def test_off_is_a_state_not_a_boolean():
     assert "off" in data["lights"]["priority"]
 
 
-@pytest.mark.parametrize("backend, provider, model, expected", [
-    ("onnxruntime", "CPUExecutionProvider", "shipped", INT8_MODEL),
-    ("onnxruntime", "CUDAExecutionProvider", "shipped", DEFAULT_MODEL),
-    ("openvino", "CPUExecutionProvider", "shipped", DEFAULT_MODEL),
-    ("onnxruntime", "CPUExecutionProvider", "/some/model.onnx", "/some/model.onnx"),
+@pytest.mark.parametrize("backend, provider, cpu_flags, model, expected", [
+    ("onnxruntime", "CPUExecutionProvider", {"avx512f", "avx512_vnni"}, "shipped", INT8_MODEL),
+    ("onnxruntime", "CPUExecutionProvider", {"avx2", "amx_int8"}, "shipped", INT8_MODEL),
+    ("onnxruntime", "CPUExecutionProvider", None, "shipped", INT8_MODEL),  # flags unreadable: as before
+    ("onnxruntime", "CPUExecutionProvider", {"avx2", "avx512f"}, "shipped", DEFAULT_MODEL),  # no int8 dot product
+    ("onnxruntime", "CUDAExecutionProvider", {"avx512_vnni"}, "shipped", DEFAULT_MODEL),
+    ("openvino", "CPUExecutionProvider", {"avx512_vnni"}, "shipped", DEFAULT_MODEL),
+    ("onnxruntime", "CPUExecutionProvider", {"avx2"}, "/some/model.onnx", "/some/model.onnx"),
 ])
-def test_shipped_model_resolves_to_the_build_for_the_backend(backend, provider, model, expected):
+def test_shipped_model_resolves_to_the_build_for_the_backend_and_cpu(monkeypatch, backend, provider, cpu_flags,
+                                                                      model, expected):
+    from tls_assist.detection import cpu_features
+
+    monkeypatch.setattr(cpu_features, "cpu_flags", lambda: None if cpu_flags is None else frozenset(cpu_flags))
     config = load_config(None, {"detection.backend": backend, "detection.provider": provider})
     assert config.detection.model_file(model) == str(expected)
 

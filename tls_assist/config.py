@@ -89,8 +89,8 @@ class PreprocessingConfig:
 @dataclass
 class DetectionConfig:
     light_model: str = param(
-        SHIPPED, "ONNX model for traffic lights; shipped = the fused model, int8 on onnxruntime's CPU provider, "
-        "float otherwise"
+        SHIPPED, "ONNX model for traffic lights; shipped = the fused model, int8 on onnxruntime's CPU provider "
+        "where the CPU has int8 dot-product instructions (VNNI, AMX), float otherwise"
     )
     sign_model: str = param(
         SHIPPED, "ONNX model for traffic signs; when it is the light model's file it runs once for both"
@@ -125,11 +125,16 @@ class DetectionConfig:
 
     def model_file(self, model: str) -> str:
         """The file a ``light_model`` / ``sign_model`` value names: ``shipped`` becomes the int8 build for
-        onnxruntime on the CPU (about 1.5x faster there, same accuracy) and the float build otherwise (OpenVINO
-        runs it in bf16 on AMX CPUs, faster than its int8 path; GPUs want float)."""
+        onnxruntime on a CPU with int8 dot-product instructions (about 1.5x faster there, same accuracy) and the
+        float build otherwise (on CPUs without them int8 is no faster and loses small lights, see
+        ``detection/cpu_features.py``; OpenVINO runs float in bf16 on AMX CPUs, faster than its int8 path; GPUs
+        want float)."""
         if model != SHIPPED:
             return model
-        int8 = self.backend == "onnxruntime" and self.provider == "CPUExecutionProvider"
+        from tls_assist.detection.cpu_features import has_int8_dot_product
+
+        int8 = (self.backend == "onnxruntime" and self.provider == "CPUExecutionProvider"
+                and has_int8_dot_product())
         return str(INT8_MODEL if int8 else DEFAULT_MODEL)
 
     def classifier_file(self, family: str) -> str | None:

@@ -46,7 +46,7 @@ preprocessing:
       # image height in pixels the camera delivers
       height: 300
 detection:
-  # ONNX model for traffic lights; shipped = the fused model, int8 on onnxruntime's CPU provider, float otherwise; a relative path is read from the current directory
+  # ONNX model for traffic lights; shipped = the fused model, int8 on onnxruntime's CPU provider where the CPU has int8 dot-product instructions (VNNI, AMX), float otherwise; a relative path is read from the current directory
   light_model: shipped
   # ONNX model for traffic signs; when it is the light model's file it runs once for both; a relative path is read from the current directory
   sign_model: shipped

@@ -14,11 +14,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tls_assist.detection.cpu_features import parse_cpu_flags
+
 #: onnxruntime providers that run the model on this machine (Azure is a remote endpoint, not a local backend).
 LOCAL_PROVIDERS = ("CPUExecutionProvider", "CUDAExecutionProvider", "TensorrtExecutionProvider",
                    "OpenVINOExecutionProvider", "DmlExecutionProvider", "CoreMLExecutionProvider",
                    "ROCMExecutionProvider", "MIGraphXExecutionProvider")
-_FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_bf16", "amx_int8", "neon", "asimd")
+_FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_tile", "amx_bf16", "amx_int8", "neon", "asimd",
+          "asimddp")
 
 
 def _read(path: str) -> str:
@@ -31,8 +34,7 @@ def _read(path: str) -> str:
 def cpu_info() -> dict[str, Any]:
     text = _read("/proc/cpuinfo")
     model = re.search(r"^model name\s*:\s*(.+)$", text, re.M)
-    flags_line = re.search(r"^(?:flags|Features)\s*:\s*(.+)$", text, re.M)
-    flags = set(flags_line.group(1).split()) if flags_line else set()
+    flags = parse_cpu_flags(text)
     cores = {(p, c) for p, c in re.findall(r"physical id\s*:\s*(\d+).*?core id\s*:\s*(\d+)", text, re.S)}
     try:
         usable = len(os.sched_getaffinity(0))
