@@ -137,9 +137,11 @@ class DetectionConfig:
                 and has_int8_dot_product())
         return str(INT8_MODEL if int8 else DEFAULT_MODEL)
 
-    def classifier_file(self, family: str) -> str | None:
-        """The crop classifier file of ``family`` (signs / lights), or None when its second stage is off."""
-        value = {"signs": self.sign_classifier, "lights": self.light_classifier}[family]
+    def classifier_file(self, family: str, value: str | None = None) -> str | None:
+        """The crop classifier file of ``family`` (signs / lights) that ``value`` names (default: the configured
+        one), or None when its second stage is off."""
+        if value is None:
+            value = {"signs": self.sign_classifier, "lights": self.light_classifier}[family]
         if value == "none":
             return None
         return str(SHIPPED_CLASSIFIERS[family]) if value == SHIPPED else value

@@ -99,13 +99,18 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
 
 
 @needs_model
-def test_the_configured_crop_classifiers_refine_by_default(labelled, capsys):
+@pytest.mark.parametrize("flags, expected", [
+    ([], ["sign_classifier.onnx", "light_classifier.onnx"]),  # the config's: shipped
+    (["--sign-classifier", "shipped", "--light-classifier", "shipped"], ["sign_classifier.onnx", "light_classifier.onnx"]),
+    (["--light-classifier", "none"], ["sign_classifier.onnx"]),
+])
+def test_the_crop_classifier_flags_speak_the_configs_words(labelled, capsys, flags, expected):
     data, _, _ = labelled
     rc = main(["--data", str(data), "--model", str(MODEL), "--imgsz", "640", "--latency-runs", "0", "--json", "-",
-               "--no-progress"])
+               "--no-progress", *flags])
     assert rc == 0
     res = json.loads(capsys.readouterr().out)
-    assert [Path(c).name for c in res["settings"]["classifiers"]] == ["sign_classifier.onnx", "light_classifier.onnx"]
+    assert [Path(c).name for c in res["settings"]["classifiers"]] == expected
 
 
 @needs_model

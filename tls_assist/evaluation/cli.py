@@ -50,9 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=int, help="evaluate only the first N images (quick checks)")
     p.add_argument("--json", metavar="FILE", help="write all results as JSON here ('-' = stdout instead of tables)")
     for family in ("sign", "light"):
-        p.add_argument(f"--{family}-classifier", metavar="C.onnx|none",
+        p.add_argument(f"--{family}-classifier", metavar="C.onnx|shipped|none",
                        help=f"crop classifier re-labelling detected {family}s (default: detection.{family}_classifier "
-                            "of the config; none = the detector's own classes)")
+                            "of the config; shipped = the shipped one, none = the detector's own classes)")
     p.add_argument("--contact-sheets", metavar="DIR",
                    help="write contact sheets of each model's misses and false alarms (lights, signs) here")
     p.add_argument("--check-targets", action="store_true",
@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _classifier(arg: str | None, det: Any, family: str) -> str | None:
-    path = det.classifier_file(family) if arg is None else (None if arg == "none" else arg)
+    path = det.classifier_file(family, arg)
     if path is not None and not Path(path).is_file():
         option = family[:-1]
         hint = f" (the configured detection.{option}_classifier; pass --{option}-classifier none)" if arg is None else ""
