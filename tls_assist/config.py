@@ -131,7 +131,7 @@ class DetectionConfig:
         want float)."""
         if model != SHIPPED:
             return model
-        from tls_assist.detection.cpu_features import has_int8_dot_product
+        from tls_assist.detection.cpu_features import has_int8_dot_product  # here: detection/ pulls in OpenCV
 
         int8 = (self.backend == "onnxruntime" and self.provider == "CPUExecutionProvider"
                 and has_int8_dot_product())

@@ -101,7 +101,8 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
 @needs_model
 @pytest.mark.parametrize("flags, expected", [
     ([], ["sign_classifier.onnx", "light_classifier.onnx"]),  # the config's: shipped
-    (["--sign-classifier", "shipped", "--light-classifier", "shipped"], ["sign_classifier.onnx", "light_classifier.onnx"]),
+    (["--sign-classifier", "shipped", "--light-classifier", "shipped"],
+     ["sign_classifier.onnx", "light_classifier.onnx"]),
     (["--light-classifier", "none"], ["sign_classifier.onnx"]),
 ])
 def test_the_crop_classifier_flags_speak_the_configs_words(labelled, capsys, flags, expected):

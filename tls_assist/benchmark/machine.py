@@ -20,8 +20,8 @@ from tls_assist.detection.cpu_features import parse_cpu_flags
 LOCAL_PROVIDERS = ("CPUExecutionProvider", "CUDAExecutionProvider", "TensorrtExecutionProvider",
                    "OpenVINOExecutionProvider", "DmlExecutionProvider", "CoreMLExecutionProvider",
                    "ROCMExecutionProvider", "MIGraphXExecutionProvider")
-_FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_tile", "amx_bf16", "amx_int8", "neon", "asimd",
-          "asimddp")
+_FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_tile", "amx_bf16", "amx_int8",
+          "neon", "asimd", "asimddp")
 
 
 def _read(path: str) -> str:
