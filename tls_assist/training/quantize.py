@@ -15,7 +15,7 @@ Usage (needs ``onnx``, in the ``dev`` and ``train`` extras)::
    cheap and carry the box coordinates and scores, where 8 bits cost accuracy.
 
 The result is written next to the float model as ``<stem>_int8.onnx``; the pipeline picks it for onnxruntime on
-the CPU (``detection.light_model: shipped``).
+a CPU with an int8 dot-product instruction (``detection.light_model: shipped``, ``detection/cpu_features.py``).
 """
 
 from __future__ import annotations
