@@ -3,7 +3,7 @@ CPU has an int8 dot-product instruction.
 
 Without one (AVX2 / AVX-512 CPUs before Cascade Lake, for instance) onnxruntime multiplies uint8 x int8 with
 ``vpmaddubsw``, whose int16 sums can saturate: measured on a 2-core Skylake-class Xeon (AVX-512F, no VNNI), the int8
-build ran no faster than the float one (median 202 vs 203 ms on a 720x1280 panorama) and lost small lights
+build ran slower than the float one (``tls-assist bench`` end to end: 231 vs 181 ms) and lost small lights
 (half-size Town02 frames, lights >= 15 px recall 0.758 vs 0.813).
 """
 
