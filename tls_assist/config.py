@@ -115,6 +115,15 @@ class DetectionConfig:
     threads: int = param(0, "CPU threads of the inference session; 0 lets the backend choose")
     imgsz: int = param(1280, "longest side of the detector input in pixels (letterboxed, stride 32)")
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")
+    lamp_look_windows: int = param(
+        8, "second look: at most this many windows per frame around lit red / amber / green spots that no light "
+        "proposal covers are enlarged and run through the detector again, their lights added; 0 = off"
+    )
+    lamp_look_zoom: float = param(1.5, "enlargement of the second look's windows (frame pixels to network pixels)")
+    lamp_look_rows: float = param(
+        0.65, "top fraction of the frame the second look searches for lamps: lights hang above the horizon (row "
+        "0.5 of a level front camera, preprocessing.horizon_row = 0.625 of the panorama); below it lie tail lights"
+    )
     light_conf: dict = param(
         {"red": 0.25, "yellow": 0.25, "green": 0.25, "off": 0.25}, "confidence threshold per light state"
     )
@@ -204,6 +213,12 @@ class PipelineConfig:
             raise ConfigError(f"detection.imgsz must be a multiple of 32 and >= 32, got {self.detection.imgsz}")
         if not 0.0 < self.detection.nms_iou <= 1.0:
             raise ConfigError(f"detection.nms_iou must lie in (0, 1], got {self.detection.nms_iou}")
+        if self.detection.lamp_look_windows < 0:
+            raise ConfigError(f"detection.lamp_look_windows must be >= 0 (0 = off), got {self.detection.lamp_look_windows}")
+        if not 0.0 < self.detection.lamp_look_rows <= 1.0:
+            raise ConfigError(f"detection.lamp_look_rows must lie in (0, 1], got {self.detection.lamp_look_rows}")
+        if not 1.0 <= self.detection.lamp_look_zoom <= 4.0:
+            raise ConfigError(f"detection.lamp_look_zoom must lie in [1, 4], got {self.detection.lamp_look_zoom}")
         pre = self.preprocessing
         if pre.output_height < 32 or pre.output_width < 32 or not 0 <= pre.horizon_row < pre.output_height:
             raise ConfigError("preprocessing.output_height/width must be >= 32 and horizon_row inside the panorama")

@@ -66,6 +66,12 @@ detection:
   imgsz: 1280
   # IoU above which two boxes of one class are the same object
   nms_iou: 0.5
+  # second look: at most this many windows per frame around lit red / amber / green spots that no light proposal covers are enlarged and run through the detector again, their lights added; 0 = off
+  lamp_look_windows: 8
+  # enlargement of the second look's windows (frame pixels to network pixels)
+  lamp_look_zoom: 1.5
+  # top fraction of the frame the second look searches for lamps: lights hang above the horizon (row 0.5 of a level front camera, preprocessing.horizon_row = 0.625 of the panorama); below it lie tail lights
+  lamp_look_rows: 0.65
   # confidence threshold per light state
   light_conf: {red: 0.25, yellow: 0.25, green: 0.25, 'off': 0.25}
   # confidence threshold per sign class

@@ -13,7 +13,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from tls_assist.config import PipelineConfig, load_config
-from tls_assist.detection import CropClassifier, Detector, OnnxDetector, TwoStageDetector
+from tls_assist.detection import CropClassifier, Detector, OnnxDetector, detection_stage
 from tls_assist.detection.crop_classifier import proposal_thresholds
 from tls_assist.errors import InputError, TlsAssistError
 from tls_assist.lights import StateValidator, predict_relevant_state
@@ -83,13 +83,16 @@ class Pipeline:
                                        det.precision, det.provider)
                     for path, thresholds in by_file.items()}
         detectors = {family: sessions[str(Path(model).resolve())] for family, (model, _) in wanted.items()}
-        # the crop classifiers wrap the session they refine, so a fused model still runs once per frame
+        # the second look and the crop classifiers wrap the session they serve, so a fused model still runs once
+        # per frame
         by_session: dict[int, tuple[Detector, list[CropClassifier]]] = {}
         for family, detector in detectors.items():
             by_session.setdefault(id(detector), (detector, []))[1].extend(second[family])
         floors = {**det.light_conf, **det.sign_conf}
-        wrapped = {key: TwoStageDetector(d, cls, floors, det.nms_iou) for key, (d, cls) in by_session.items() if cls}
-        return {family: wrapped.get(id(d), d) for family, d in detectors.items()}
+        stages = {key: detection_stage(d, cls, floors, det.nms_iou, det.lamp_look_windows, det.lamp_look_zoom,
+                                       det.lamp_look_rows)
+                  for key, (d, cls) in by_session.items()}
+        return {family: stages[id(d)] for family, d in detectors.items()}
 
     def warm_up(self, detectors: bool = True) -> None:
         """Pay the one-off costs now, before driving starts: the stitcher's maps for the rig's view sizes and
@@ -139,15 +142,16 @@ class Pipeline:
         return result
 
     def _detect(self, image: np.ndarray, clock: _Clock) -> tuple[list[Detection], list[str]]:
-        """All detections, and what a crop-classifier stage changed (any detector may be injected: only a
-        TwoStageDetector explains itself)."""
+        """All detections, and what the second look and the crop classifiers changed (any detector may be
+        injected: only those with ``detect_explained`` explain themselves)."""
         seen: dict[int, list[Detection]] = {}
         notes: list[str] = []
         fused = len({id(d) for d in self.detectors.values()}) == 1  # one model for lights and signs
         for family, detector in self.detectors.items():
             if id(detector) not in seen:
-                if isinstance(detector, TwoStageDetector):
-                    seen[id(detector)], changed = detector.detect_explained(image)
+                explain = getattr(detector, "detect_explained", None)
+                if explain is not None:
+                    seen[id(detector)], changed = explain(image)
                     notes += changed
                 else:
                     seen[id(detector)] = detector.detect(image)

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from tls_assist.detection.lamp_colour import lit_masks
 from tls_assist.training import lamp_state as ls
 from tls_assist.training.dataset import default_data_root
 
@@ -110,7 +111,7 @@ def test_mask_boxes_removes_the_lamp_and_keeps_the_rest():
     out = ls.mask_boxes(img, [box])
     assert out.shape == img.shape and out.dtype == img.dtype
     assert ls.classify_box(out, box).state is None
-    assert not any(m.any() for m in ls.lit_masks(cv2.cvtColor(out[40:70, 70:82], cv2.COLOR_BGR2HSV)).values())
+    assert not any(m.any() for m in lit_masks(cv2.cvtColor(out[40:70, 70:82], cv2.COLOR_BGR2HSV)).values())
     # far away from the box nothing changes
     np.testing.assert_array_equal(out[:10, :10], img[:10, :10])
     np.testing.assert_array_equal(out[100:, 130:], img[100:, 130:])

@@ -1,8 +1,10 @@
-"""Detection stage: one detector interface, an ONNX Runtime backend for Ultralytics-format YOLO models, and the
-crop classifier that re-labels detected signs as a second stage."""
+"""Detection stage: one detector interface, an ONNX Runtime backend for Ultralytics-format YOLO models, a second
+look at lit lamps the detector did not propose, and the crop classifiers that re-label its detections."""
 
 from tls_assist.detection.base import Detector
 from tls_assist.detection.crop_classifier import CropClassifier, TwoStageDetector
+from tls_assist.detection.lamp_look import LampLookDetector
 from tls_assist.detection.onnx_detector import OnnxDetector
+from tls_assist.detection.stage import detection_stage
 
-__all__ = ["CropClassifier", "Detector", "OnnxDetector", "TwoStageDetector"]
+__all__ = ["CropClassifier", "Detector", "LampLookDetector", "OnnxDetector", "TwoStageDetector", "detection_stage"]

@@ -102,7 +102,9 @@ class TwoStageDetector:
     def detect_explained(self, image: np.ndarray) -> tuple[list[Detection], list[str]]:
         """The detections and what the second stage changed among those the detector alone would have reported
         (relabelled, or dropped as background), for the frame's reasons."""
-        found, notes = self.inner.detect(image), []
+        explain = getattr(self.inner, "detect_explained", None)
+        found, notes = explain(image) if explain is not None else (self.inner.detect(image), [])
+        notes = list(notes)
         for classifier in self.classifiers:
             found = self._refine(image, found, classifier, notes)
         return [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)], notes

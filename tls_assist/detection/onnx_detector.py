@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import ast
 from pathlib import Path
-from typing import Mapping
+from typing import Mapping, Sequence
 
+import cv2
 import numpy as np
 
 from tls_assist.detection.yolo_decode import LetterboxPlan, decode_yolo, plan_letterbox
@@ -103,3 +104,20 @@ class OnnxDetector:
         boxes, scores, classes = decode_yolo(output, plan, hw, self.thresholds, self.nms_iou)
         return [Detection(self.model_classes[c], float(min(s, 1.0)), tuple(b)) for b, s, c in
                 zip(boxes.tolist(), scores.tolist(), classes.tolist())]
+
+    def detect_windows(self, image: np.ndarray, corners: Sequence[tuple[int, int]], size: int, side: int
+                       ) -> list[Detection]:
+        """Detections in the ``size`` x ``size`` windows of ``image`` at ``corners`` (top-left x, y), each
+        resized to ``side`` x ``side`` for the network, one window per call (one input shape, so OpenVINO
+        compiles once). Boxes in image pixels; a box cut by its window's edge is left out (the object reaches
+        outside the window)."""
+        scale = side / size
+        out: list[Detection] = []
+        for x, y in corners:
+            window = cv2.resize(image[y:y + size, x:x + size], (side, side), interpolation=cv2.INTER_LINEAR)
+            for d in self.detect(window):
+                x1, y1, x2, y2 = d.box
+                if min(x1, y1) >= 1 and max(x2, y2) <= side - 1:
+                    out.append(Detection(d.cls, d.conf, (x1 / scale + x, y1 / scale + y, x2 / scale + x,
+                                                         y2 / scale + y)))
+        return out

@@ -53,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(f"--{family}-classifier", metavar="C.onnx|shipped|none",
                        help=f"crop classifier re-labelling detected {family}s (default: detection.{family}_classifier "
                             "of the config; shipped = the shipped one, none = the detector's own classes)")
+    p.add_argument("--lamp-look-windows", type=int, metavar="N",
+                   help="second look at uncovered lit lamps: at most N windows per frame, 0 = off (default: "
+                        "detection.lamp_look_windows of the config)")
     p.add_argument("--contact-sheets", metavar="DIR",
                    help="write contact sheets of each model's misses and false alarms (lights, signs) here")
     p.add_argument("--check-targets", action="store_true",
@@ -98,6 +101,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--conf must lie in [0, 1], got {args.conf}")
     if args.latency_runs < 0 or args.limit is not None and args.limit < 1:
         raise InputError("--latency-runs must be >= 0 and --limit >= 1")
+    if args.lamp_look_windows is not None and args.lamp_look_windows < 0:
+        raise InputError(f"--lamp-look-windows must be >= 0 (0 = off), got {args.lamp_look_windows}")
     dataset = load_dataset(args.data, args.split, args.names)
     models = args.model or [det.model_file(det.light_model)]
     for m in models:
@@ -117,6 +122,9 @@ def run(args: argparse.Namespace) -> int:
         limit=args.limit,
         progress=not args.no_progress,
         contact_sheets=args.contact_sheets,
+        lamp_look_windows=args.lamp_look_windows if args.lamp_look_windows is not None else det.lamp_look_windows,
+        lamp_look_zoom=det.lamp_look_zoom,
+        lamp_look_rows=det.lamp_look_rows,
         classifiers=[c for c in (_classifier(args.sign_classifier, det, "signs"),
                                  _classifier(args.light_classifier, det, "lights")) if c],
     )

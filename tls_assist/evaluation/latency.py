@@ -179,8 +179,10 @@ def available_backends() -> tuple[list[str], list[str]]:
 
 
 def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float, threads: int,
-                  backend: str = "onnxruntime-cpu", classifiers: Sequence[str] = ()):
-    from tls_assist.detection import CropClassifier, OnnxDetector, TwoStageDetector
+                  backend: str = "onnxruntime-cpu", classifiers: Sequence[str] = (),
+                  lamp_look: tuple[int, float, float] = (0, 1.5, 1.0)):
+    """The detection stage as the pipeline builds it: ``lamp_look`` = (windows, zoom, rows) of the second look."""
+    from tls_assist.detection import CropClassifier, OnnxDetector, detection_stage
     from tls_assist.detection.crop_classifier import proposal_thresholds
 
     engines = {"onnxruntime-cpu": ("onnxruntime", "CPUExecutionProvider"),
@@ -194,7 +196,7 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
                        threads=threads, backend=engine, provider=provider)
     if engine == "onnxruntime" and det.provider != provider:
         raise RuntimeError("onnxruntime fell back to the CPU")
-    return TwoStageDetector(det, second, thresholds, nms_iou) if second else det
+    return detection_stage(det, second, thresholds, nms_iou, *lamp_look)
 
 
 def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -> np.ndarray:
@@ -211,7 +213,7 @@ def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -
 def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float,
                     inputs: Mapping[str, np.ndarray], threads: Sequence[int] = (0,), runs: int = 30,
                     warmup: int = 5, backends: Sequence[str] | None = None,
-                    classifiers: Sequence[str] = ()) -> dict[str, Any]:
+                    classifiers: Sequence[str] = (), lamp_look: tuple[int, float, float] = (0, 1.5, 1.0)) -> dict[str, Any]:
     """Rows {backend, threads, input, median_ms, p95_ms, ...} for each backend x thread setting x input."""
     if backends is None:
         backends, notes = available_backends()
@@ -222,7 +224,7 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
     for backend in backends:
         for n_threads in (threads if backend != "onnxruntime-cuda" else threads[:1]):
             try:
-                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers)
+                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, lamp_look)
             except Exception as exc:  # a backend that cannot load the model is a note, not a failure
                 notes.append(f"{backend} (threads {n_threads}) skipped: {exc}")
                 break

@@ -36,13 +36,18 @@ class EvalSettings:
     progress: bool = False
     contact_sheets: str | None = None  # folder for the error contact sheets of each model (None = none)
     classifiers: list[str] = field(default_factory=list)  # crop classifiers of the second stage (none = off)
+    lamp_look_windows: int = 0  # the second look at lit lamps (detection.lamp_look_windows; 0 = off)
+    lamp_look_zoom: float = 1.5
+    lamp_look_rows: float = 1.0
 
     def to_json(self) -> dict[str, Any]:
         return {"thresholds": self.thresholds, "imgsz": self.imgsz, "nms_iou": self.nms_iou,
                 "threads": self.threads, "min_conf": self.min_conf, "max_det": self.max_det,
                 "ap_method": self.ap_method, "latency_runs": self.latency_runs,
                 "latency_warmup": self.latency_warmup, "limit": self.limit,
-                "contact_sheets": self.contact_sheets, "classifiers": self.classifiers}
+                "contact_sheets": self.contact_sheets, "classifiers": self.classifiers,
+                "lamp_look_windows": self.lamp_look_windows, "lamp_look_zoom": self.lamp_look_zoom,
+                "lamp_look_rows": self.lamp_look_rows}
 
 
 def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: int = MAX_DET,
@@ -70,18 +75,21 @@ def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: 
 
 def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettings) -> dict[str, Any]:
     """Everything ``tls-assist eval`` reports for one model (JSON-ready)."""
-    from tls_assist.detection import CropClassifier, OnnxDetector, TwoStageDetector
+    from tls_assist.detection import CropClassifier, OnnxDetector, detection_stage
+    from tls_assist.detection.crop_classifier import proposal_thresholds
 
     info = lat.model_info(model)
     # one low-confidence run gives AP and (filtered at the operating thresholds) P/R/F1, see metrics
     low = {c: min(settings.min_conf, float(settings.thresholds.get(c, 0.25))) for c in ALL_CLASSES}
-    detector = OnnxDetector(model, low, imgsz=settings.imgsz, nms_iou=settings.nms_iou, threads=settings.threads[0])
-    if settings.classifiers:
-        detector = TwoStageDetector(detector, [CropClassifier(c) for c in settings.classifiers],
-                                    low, settings.nms_iou)
-    classes = list(detector.model_classes)
-    cmap = map_classes(dataset, classes)
+    session = OnnxDetector(model, low, imgsz=settings.imgsz, nms_iou=settings.nms_iou, threads=settings.threads[0])
+    classes = list(session.model_classes)
     operating = {c: float(settings.thresholds.get(c, 0.25)) for c in classes}
+    classifiers = [CropClassifier(c) for c in settings.classifiers]
+    # the second look decides what is covered at the floors the detector proposes at in operation, not at `low`
+    detector = detection_stage(session, classifiers, low, settings.nms_iou, settings.lamp_look_windows,
+                               settings.lamp_look_zoom, settings.lamp_look_rows,
+                               proposal_thresholds(operating, classifiers))
+    cmap = map_classes(dataset, classes)
     images, first, sizes = predict(detector, dataset, cmap.to_model, settings.max_det, settings.limit,
                                    settings.progress)
     report = evaluate(images, classes, operating, settings.ap_method)
@@ -102,7 +110,9 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
                     lat.panorama_from(first, hw)
         latency = lat.measure_latency(model, operating, settings.imgsz, settings.nms_iou, inputs, settings.threads,
                                       settings.latency_runs, settings.latency_warmup,
-                                      classifiers=settings.classifiers)
+                                      classifiers=settings.classifiers,
+                                      lamp_look=(settings.lamp_look_windows, settings.lamp_look_zoom,
+                                                 settings.lamp_look_rows))
     panorama = [r for r in latency["rows"] if r["backend"] == "onnxruntime-cpu" and r["input"] == "720x1280"]
     pano_ms = panorama[0]["median_ms"] if panorama else None
     targets = check_targets(report, pano_ms)

@@ -1,17 +1,11 @@
 """Derive a traffic-light state from the lit lamp colour inside a CARLA ``traffic_light`` box.
 
-The CARLA object-detection pack boxes traffic lights without a state. This module looks at the pixels inside
-each box in HSV space and counts *lit* pixels (bright and strongly saturated) per lamp colour:
-
-* red: hue <= 20 or >= 160 (OpenCV hue, 0-180; the true-red part needs S >= 165, or >= 110 in heads under 15 px). CARLA 0.9.5 Town01/02 render the red lamp with a strong
-  orange bloom (hue 7-17), Town03 a true red (hue 170-180); amber was never seen below hue 22.
-* yellow/amber: 21 < hue <= 40
-* green: 40 < hue <= 100 (CARLA's green lamp sits at hue 60-72)
-
-The dominant colour wins if it has enough lit pixels and clearly beats the runner-up; otherwise the box gets
-``None`` (ignore: heads seen from the back or side show a pinkish, weakly saturated top plate and no lit lamp,
-and tiny distant heads are often too blurred to tell). ``off`` is never assigned: a dark, facing head cannot be
-told from a back view with this rule, so such boxes are ignored too.
+The CARLA object-detection pack boxes traffic lights without a state. This module counts the *lit* pixels
+(``detection/lamp_colour.py``: bright, strongly saturated, per lamp colour band) inside each box. The dominant
+colour wins if it has enough lit pixels and clearly beats the runner-up; otherwise the box gets ``None``
+(ignore: heads seen from the back or side show a pinkish, weakly saturated top plate and no lit lamp, and tiny
+distant heads are often too blurred to tell). ``off`` is never assigned: a dark, facing head cannot be told from
+a back view with this rule, so such boxes are ignored too.
 
 Pure numpy / OpenCV; no torch.
 """
@@ -24,25 +18,18 @@ from typing import Iterable, Sequence
 import cv2
 import numpy as np
 
-#: Thresholds of the rule (OpenCV HSV: H 0-180, S and V 0-255). Tuned once on a contact sheet.
-SAT_MIN = 100
-VAL_MIN = 150
-#: True-red pixels (hue <= 6 or >= 160) need more saturation: the pinkish top plate of heads seen from the
-#: back reaches S 100-150 at that hue, a lit red lamp 170-255.
-RED_SAT_MIN = 165
-#: ... except in heads under SMALL_HEAD_PX tall: their 2-3 px lamp loses saturation to JPEG's chroma
-#: subsampling (S 110-170 in Town03's distant reds, every one a lit lamp on the label sheets), and a back plate
-#: that small shows too few pixels to pass MIN_LIT_PIXELS at that brightness.
+from tls_assist.detection.lamp_colour import LAMP_COLOURS, RED_SAT_MIN, SMALL_RED_SAT_MIN, lit_masks
+
+#: Heads under this many pixels tall are read with the lower true-red saturation bar (``SMALL_RED_SAT_MIN``):
+#: a back plate that small shows too few pixels to pass MIN_LIT_PIXELS at that brightness.
 SMALL_HEAD_PX = 15
-SMALL_RED_SAT_MIN = 110
-GREEN_VAL_MIN = 150
 MIN_LIT_PIXELS = 2
 MIN_LIT_FRACTION = 0.01
 DOMINANCE = 2.0
 #: A split red/amber vote is red when the lit pixels' centroid lies in the top part of the box.
 RED_MAX_CENTROID = 0.42
 
-STATES: tuple[str, ...] = ("red", "yellow", "green")
+STATES = LAMP_COLOURS
 
 
 @dataclass(frozen=True)
@@ -54,26 +41,13 @@ class LampReading:
     area: int
 
 
-def lit_masks(hsv: np.ndarray, red_sat_min: int = RED_SAT_MIN) -> dict[str, np.ndarray]:
-    """Boolean masks of lit red / yellow / green pixels of an HSV (OpenCV convention) image."""
-    h = hsv[..., 0].astype(np.int16)
-    s = hsv[..., 1].astype(np.int16)
-    v = hsv[..., 2].astype(np.int16)
-    lit = (s >= SAT_MIN) & (v >= VAL_MIN)
-    return {
-        "red": lit & ((((h <= 6) | (h >= 160)) & (s >= red_sat_min)) | ((h > 6) & (h <= 20))),
-        "yellow": lit & (h > 20) & (h <= 40),
-        "green": lit & (h > 40) & (h <= 100) & (v >= GREEN_VAL_MIN),
-    }
-
-
 def classify_crop(crop_bgr: np.ndarray) -> LampReading:
     """State of one traffic-light crop (BGR uint8)."""
     if crop_bgr.ndim != 3 or crop_bgr.shape[0] == 0 or crop_bgr.shape[1] == 0:
         return LampReading(None, {k: 0 for k in STATES}, 0)
     hsv = cv2.cvtColor(crop_bgr, cv2.COLOR_BGR2HSV)
     masks = lit_masks(hsv, SMALL_RED_SAT_MIN if crop_bgr.shape[0] < SMALL_HEAD_PX else RED_SAT_MIN)
-    counts = {k: int(m.sum()) for k, m in masks.items()}
+    counts = {k: int(cv2.countNonZero(m)) for k, m in masks.items()}
     area = int(crop_bgr.shape[0] * crop_bgr.shape[1])
     need = max(MIN_LIT_PIXELS, MIN_LIT_FRACTION * area)
     warm = counts["red"] + counts["yellow"]

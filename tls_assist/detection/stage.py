@@ -1,0 +1,23 @@
+"""The detection stage around one detector session, assembled in one place so that the pipeline, `tls-assist
+eval` and the latency measurements run the same thing."""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+from tls_assist.detection.crop_classifier import CropClassifier, TwoStageDetector
+from tls_assist.detection.lamp_look import LampLookDetector
+from tls_assist.types import LIGHT_STATES
+
+
+def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Mapping[str, float], nms_iou: float,
+                    lamp_look_windows: int = 0, lamp_look_zoom: float = 1.5, lamp_look_rows: float = 1.0,
+                    cover_floors: Mapping[str, float] | None = None):
+    """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower), then the second look
+    at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then the crop classifiers holding
+    each class to ``floors``. ``cover_floors``: see :class:`LampLookDetector`."""
+    if lamp_look_windows > 0 and any(c in LIGHT_STATES for c in detector.class_names):
+        detector = LampLookDetector(detector, lamp_look_windows, lamp_look_zoom, lamp_look_rows, cover_floors)
+    if classifiers:
+        detector = TwoStageDetector(detector, classifiers, floors, nms_iou)
+    return detector
