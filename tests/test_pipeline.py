@@ -158,14 +158,15 @@ def test_replay_records_are_validated(record, message_part):
 ])
 def test_shipped_pipeline_wraps_the_fused_model_in_its_crop_classifiers(overrides, classifiers, stop_proposal,
                                                                          red_proposal):
-    from tls_assist.detection import TwoStageDetector
+    from tls_assist.detection import LampLookDetector, TwoStageDetector
     from tls_assist.types import ALL_CLASSES
 
     pipeline = Pipeline.from_config(None, **overrides)
     lights, signs = pipeline.detectors["lights"], pipeline.detectors["signs"]
     assert lights is signs and isinstance(signs, TwoStageDetector)
     assert [c.path.name for c in signs.classifiers] == classifiers
-    floors = dict(zip(ALL_CLASSES, signs.inner.thresholds.tolist()))
+    assert isinstance(signs.inner, LampLookDetector)  # the second look sits between session and classifiers
+    floors = dict(zip(ALL_CLASSES, signs.inner.inner.thresholds.tolist()))
     assert floors["stop"] == pytest.approx(stop_proposal) and floors["red"] == pytest.approx(red_proposal)
 
 
@@ -192,4 +193,18 @@ def test_frame_reasons_say_what_the_second_stage_changed():
     pipeline = Pipeline(detectors={"lights": two, "signs": two})
     result = pipeline.step(np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8))
     assert result.light_raw == "none"
-    assert "second stage: green 0.60 at x=10 dropped as background (0.95)" in result.reasons
+    assert "detection: green 0.60 at x=10 dropped as background (0.95)" in result.reasons
+
+
+@pytest.mark.parametrize("overrides, looks", [
+    ({}, True),
+    ({"detection.lamp_look_windows": 0}, False),
+    ({"lights.enabled": False}, False),  # a sign-only session has no lights to look for
+])
+def test_the_second_look_follows_the_config(overrides, looks):
+    from tls_assist.detection import LampLookDetector
+
+    stage = Pipeline.from_config(None, **overrides).detectors["signs"]
+    assert isinstance(stage.inner, LampLookDetector) == looks
+    if looks:
+        assert (stage.inner.max_windows, stage.inner.zoom, stage.inner.rows) == (8, 1.5, 0.65)

@@ -134,9 +134,9 @@ class Pipeline:
         except TlsAssistError as exc:
             return FrameResult(frame=frame, source=source, error=str(exc), timings_ms=clock.timings)
         clock.lap("preprocess")
-        detections, second_stage = self._detect(prepared.image, clock)
+        detections, changes = self._detect(prepared.image, clock)
         reasons = [f"preprocessing: {r}" for r in prepared.reasons]
-        reasons += [f"second stage: {note}" for note in second_stage]
+        reasons += [f"detection: {note}" for note in changes]
         result = self._decide(frame, source, detections, prepared.size, prepared.view, reasons, clock)
         result.image = prepared.image
         return result

@@ -71,7 +71,8 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     out = tmp_path / "eval.json"
     rc = main(["--data", str(data), "--model", str(MODEL), "--imgsz", "640", "--conf", repr(t),
                "--latency-runs", "2", "--latency-warmup", "1", "--json", str(out), "--no-progress",
-               "--contact-sheets", str(tmp_path / "sheets"), "--sign-classifier", "none", "--light-classifier", "none"])
+               "--contact-sheets", str(tmp_path / "sheets"), "--sign-classifier", "none", "--light-classifier", "none",
+               "--lamp-look-windows", "0"])  # the labels are the detector's first pass
     assert rc == 0
     text = capsys.readouterr().out
     for heading in ("### Models (Table I)", "#### Per class", "#### By object height", "#### Light state confusion",
@@ -79,6 +80,7 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
         assert heading in text
     res = json.loads(out.read_text())
     assert res["dataset"]["images"] == 3 and res["settings"]["classifiers"] == []  # the labels are the detector's
+    assert res["settings"]["lamp_look_windows"] == 0
     (m,) = res["models"]
     assert m["info"]["params"] > 0 and m["info"]["file_mb"] > 0
     for cls, n in counts.items():
@@ -112,6 +114,22 @@ def test_the_crop_classifier_flags_speak_the_configs_words(labelled, capsys, fla
     assert rc == 0
     res = json.loads(capsys.readouterr().out)
     assert [Path(c).name for c in res["settings"]["classifiers"]] == expected
+    assert res["settings"]["lamp_look_windows"] == 8  # the config's second look
+
+
+@needs_model
+def test_the_second_look_adds_lights_only(labelled, capsys):
+    data, _, _ = labelled
+    rows = {}
+    for windows in ("0", "8"):
+        rc = main(["--data", str(data), "--model", str(MODEL), "--imgsz", "640", "--latency-runs", "0", "--json",
+                   "-", "--no-progress", "--lamp-look-windows", windows])
+        assert rc == 0
+        rows[windows] = json.loads(capsys.readouterr().out)["models"][0]["metrics"]["classes"]
+    for cls in ("stop", "yield", "speed_30", "speed_60", "speed_90"):
+        assert rows["8"][cls]["pred"] == rows["0"][cls]["pred"]
+    lights = ("red", "yellow", "green", "off")
+    assert sum(rows["8"][c]["pred"] for c in lights) >= sum(rows["0"][c]["pred"] for c in lights)
 
 
 @needs_model
@@ -130,6 +148,7 @@ def test_two_models_give_two_rows_and_json_to_stdout(labelled, capsys):
     (["--data", "{data}", "--model", "/nonexistent/m.onnx"], "model file /nonexistent/m.onnx not found"),
     (["--data", "{data}", "--imgsz", "100", "--model", "{data}"], "multiple of 32"),
     (["--data", "{data}", "--conf", "2", "--model", "{data}"], "--conf must lie in"),
+    (["--data", "{data}", "--lamp-look-windows", "-1", "--model", "{data}"], "--lamp-look-windows must be >= 0"),
 ])
 def test_usage_errors_exit_2(tmp_path, capsys, args, message):
     data = tmp_path / "data.yaml"
