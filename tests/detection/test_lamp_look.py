@@ -144,3 +144,40 @@ def test_window_boxes_map_back_to_the_frame(lights_session, example_frames, zoom
     for d in again:  # every box lies inside its window
         assert corner[0] <= d.box[0] <= d.box[2] <= corner[0] + size
         assert corner[1] <= d.box[1] <= d.box[3] <= corner[1] + size
+
+
+@pytest.mark.parametrize("weak_conf, window_conf, kept", [
+    (0.10, 0.70, ["window"]),            # a weak first-pass box on the head: the enlarged view replaces it
+    (0.20, 0.15, ["first"]),             # ... unless the window is less sure
+    (0.30, 0.90, ["first"]),             # a light at the operating floor stands
+])
+def test_window_and_first_pass_lights_on_one_head(weak_conf, window_conf, kept):
+    first = det("red", weak_conf, (146, 76, 157, 110))
+    window = det("red", window_conf, (147, 77, 156, 106))
+    session = FakeSession([first], in_windows=[window])
+    look = LampLookDetector(session, cover_floors={c: 0.25 for c in ALL_CLASSES})
+    found = look.detect(scene([LAMP]))
+    assert found == [{"first": first, "window": window}[k] for k in kept]
+
+
+def test_eval_keeps_what_the_pipeline_keeps(example_frames):
+    """`tls-assist eval` runs the detector at 0.001 (for AP) and filters at the operating thresholds; the
+    pipeline proposes at the two-stage floors. With the second look on, both must report the same."""
+    from tls_assist.config import SIGN_CLASSIFIER
+    from tls_assist.detection.crop_classifier import proposal_thresholds
+
+    classifiers = [CropClassifier(SIGN_CLASSIFIER), CropClassifier(LIGHT_CLASSIFIER)]
+    operating = {c: 0.25 for c in ALL_CLASSES}
+    low = {c: 0.001 for c in ALL_CLASSES}
+    in_operation = detection_stage(OnnxDetector(DEFAULT_MODEL, proposal_thresholds(operating, classifiers)),
+                                   classifiers, operating, 0.5, 8, 1.5, 0.65)
+    in_eval = detection_stage(OnnxDetector(DEFAULT_MODEL, low), classifiers, low, 0.5, 8, 1.5, 0.65, operating)
+    looked = 0
+    for path in example_frames:
+        image = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+        looked += bool(in_operation.inner.windows(image, in_operation.inner.inner.detect(image)))
+        expected = sorted((d.cls, round(d.conf, 4), tuple(round(v, 2) for v in d.box)) for d in in_operation.detect(image))
+        got = sorted((d.cls, round(d.conf, 4), tuple(round(v, 2) for v in d.box)) for d in in_eval.detect(image)
+                     if d.conf >= operating[d.cls])
+        assert got == expected, path.name
+    assert looked, "no example frame had a lamp to look at"

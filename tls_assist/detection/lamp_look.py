@@ -68,9 +68,11 @@ class LampLookDetector:
 
     def __init__(self, detector, max_windows: int = 8, zoom: float = 1.5, rows: float = 1.0,
                  cover_floors: Mapping[str, float] | None = None) -> None:
-        """``rows``: the top fraction of the frame searched for lamps. ``cover_floors``: the confidence a proposal of each class needs to cover a lamp, i.e. the floors the
-        detector proposes at in operation (default: the detector's own thresholds; `tls-assist eval` runs the
-        detector lower, for AP, and passes the operating ones)."""
+        """``rows``: the top fraction of the frame searched for lamps. ``cover_floors``: the confidence a first-
+        pass detection of each class needs to cover a lamp, the operating thresholds (default: the detector's
+        own). A light proposed below it, as the two-stage detector's proposals may be, does not cover its lamp:
+        on the held-out town such weak proposals sat on heads with a box too loose to match, and the enlarged
+        view's box replaces them."""
         self.inner = detector
         self.max_windows = int(max_windows)
         self.zoom = float(zoom)
@@ -113,11 +115,22 @@ class LampLookDetector:
         corners = self.windows(image, found)
         if not corners:
             return found, []
-        known = [d for d in found if d.cls in LIGHT_STATES and d.conf >= self._cover.get(d.cls, np.inf)]
+        # Known lights (at or above the operating floor) always stand; otherwise, of a window light and a
+        # first-pass light on the same head, the more confident stays. Decisions depend only on how two
+        # confidences compare, so `tls-assist eval`, which runs the detector lower for AP, keeps exactly what
+        # the pipeline keeps at the operating thresholds.
+        lights = [d for d in found if d.cls in LIGHT_STATES]
+        known = [d for d in lights if d.conf >= self._cover.get(d.cls, np.inf)]
+        weak = [d for d in lights if d.conf < self._cover.get(d.cls, np.inf)]
+        seen = sorted((d for d in self.inner.detect_windows(image, corners, self.window, INPUT_SIDE)
+                       if d.cls in LIGHT_STATES), key=lambda d: -d.conf)
         added: list[Detection] = []
-        for d in self.inner.detect_windows(image, corners, self.window, INPUT_SIDE):
-            if d.cls in LIGHT_STATES and all(iou(d.box, k.box) <= SAME_HEAD_IOU for k in known + added):
+        for d in seen:
+            if all(iou(d.box, k.box) <= SAME_HEAD_IOU for k in known + added) and \
+                    all(w.conf < d.conf or iou(d.box, w.box) <= SAME_HEAD_IOU for w in weak):
                 added.append(d)
+        replaced = {id(w) for w in weak if any(a.conf > w.conf and iou(a.box, w.box) > SAME_HEAD_IOU for a in added)}
+        kept = [d for d in found if id(d) not in replaced]
         notes = [f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} found by a second look at a lit lamp" for d in added
                  if d.conf >= self._cover.get(d.cls, np.inf)]
-        return sorted(found + added, key=lambda d: -d.conf), notes
+        return sorted(kept + added, key=lambda d: -d.conf), notes

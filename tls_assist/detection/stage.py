@@ -15,9 +15,10 @@ def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Map
                     cover_floors: Mapping[str, float] | None = None):
     """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower), then the second look
     at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then the crop classifiers holding
-    each class to ``floors``. ``cover_floors``: see :class:`LampLookDetector`."""
+    each class to ``floors``. ``cover_floors`` (default ``floors``): see :class:`LampLookDetector`."""
     if lamp_look_windows > 0 and any(c in LIGHT_STATES for c in detector.class_names):
-        detector = LampLookDetector(detector, lamp_look_windows, lamp_look_zoom, lamp_look_rows, cover_floors)
+        detector = LampLookDetector(detector, lamp_look_windows, lamp_look_zoom, lamp_look_rows,
+                                    floors if cover_floors is None else cover_floors)
     if classifiers:
         detector = TwoStageDetector(detector, classifiers, floors, nms_iou)
     return detector

@@ -76,7 +76,6 @@ def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: 
 def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettings) -> dict[str, Any]:
     """Everything ``tls-assist eval`` reports for one model (JSON-ready)."""
     from tls_assist.detection import CropClassifier, OnnxDetector, detection_stage
-    from tls_assist.detection.crop_classifier import proposal_thresholds
 
     info = lat.model_info(model)
     # one low-confidence run gives AP and (filtered at the operating thresholds) P/R/F1, see metrics
@@ -85,10 +84,9 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
     classes = list(session.model_classes)
     operating = {c: float(settings.thresholds.get(c, 0.25)) for c in classes}
     classifiers = [CropClassifier(c) for c in settings.classifiers]
-    # the second look decides what is covered at the floors the detector proposes at in operation, not at `low`
+    # the second look decides what is covered at the operating thresholds, not at `low`
     detector = detection_stage(session, classifiers, low, settings.nms_iou, settings.lamp_look_windows,
-                               settings.lamp_look_zoom, settings.lamp_look_rows,
-                               proposal_thresholds(operating, classifiers))
+                               settings.lamp_look_zoom, settings.lamp_look_rows, operating)
     cmap = map_classes(dataset, classes)
     images, first, sizes = predict(detector, dataset, cmap.to_model, settings.max_det, settings.limit,
                                    settings.progress)
