@@ -181,3 +181,20 @@ def test_eval_keeps_what_the_pipeline_keeps(example_frames):
                      if d.conf >= operating[d.cls])
         assert got == expected, path.name
     assert looked, "no example frame had a lamp to look at"
+
+
+def test_a_batch_of_windows_finds_what_one_window_at_a_time_finds(example_frames):
+    session = OnnxDetector(DEFAULT_MODEL, {c: 0.01 for c in ALL_CLASSES}, imgsz=640)
+    image = cv2.cvtColor(cv2.imread(str(example_frames[6])), cv2.COLOR_BGR2RGB)
+    corners, size = [(0, 0), (300, 100), (533, 273)], 107
+    batched = session.detect_windows(image, corners, size, INPUT_SIDE)
+    one_by_one = []
+    for x, y in corners:
+        window = cv2.resize(image[y:y + size, x:x + size], (INPUT_SIDE, INPUT_SIDE), interpolation=cv2.INTER_LINEAR)
+        s = INPUT_SIDE / size
+        one_by_one += [(d.cls, (d.box[0] / s + x, d.box[1] / s + y, d.box[2] / s + x, d.box[3] / s + y))
+                       for d in session.detect(window)
+                       if min(d.box[:2]) >= 1 and max(d.box[2:]) <= INPUT_SIDE - 1]
+    assert one_by_one, "nothing detected in any window"
+    assert [d.cls for d in batched] == [c for c, _ in one_by_one]
+    np.testing.assert_allclose([d.box for d in batched], [b for _, b in one_by_one], atol=1e-3)

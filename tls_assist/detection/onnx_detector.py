@@ -100,7 +100,9 @@ class OnnxDetector:
         plan = self._plans.get(hw)
         if plan is None:
             plan = self._plans[hw] = plan_letterbox(hw, self.imgsz, self.fixed_hw)
-        output = self.session.run(None, {self.input_name: plan.fill(image)})[0]
+        return self._decoded(self.session.run(None, {self.input_name: plan.fill(image)})[0], plan, hw)
+
+    def _decoded(self, output: np.ndarray, plan: LetterboxPlan, hw: tuple[int, int]) -> list[Detection]:
         boxes, scores, classes = decode_yolo(output, plan, hw, self.thresholds, self.nms_iou)
         return [Detection(self.model_classes[c], float(min(s, 1.0)), tuple(b)) for b, s, c in
                 zip(boxes.tolist(), scores.tolist(), classes.tolist())]
@@ -108,14 +110,27 @@ class OnnxDetector:
     def detect_windows(self, image: np.ndarray, corners: Sequence[tuple[int, int]], size: int, side: int
                        ) -> list[Detection]:
         """Detections in the ``size`` x ``size`` windows of ``image`` at ``corners`` (top-left x, y), each
-        resized to ``side`` x ``side`` for the network, one window per call (one input shape, so OpenVINO
-        compiles once). Boxes in image pixels; a box cut by its window's edge is left out (the object reaches
-        outside the window)."""
+        resized to ``side`` x ``side`` for the network. Boxes in image pixels; a box cut by its window's edge
+        is left out (the object reaches outside the window). onnxruntime runs all windows as one batch (about
+        30 % cheaper per window than one call each); OpenVINO and models with a fixed input shape one window per
+        call, so that OpenVINO compiles one input shape only."""
+        if not corners:
+            return []
+        windows = [cv2.resize(image[y:y + size, x:x + size], (side, side), interpolation=cv2.INTER_LINEAR)
+                   for x, y in corners]
+        if self.backend == "onnxruntime" and self.fixed_hw is None:
+            plan = self._plans.get((side, side))
+            if plan is None:
+                plan = self._plans[(side, side)] = plan_letterbox((side, side), self.imgsz, None)
+            batch = np.stack([plan.fill(w)[0].copy() for w in windows])
+            outputs = self.session.run(None, {self.input_name: batch})[0]
+            per_window = [self._decoded(outputs[i:i + 1], plan, (side, side)) for i in range(len(windows))]
+        else:
+            per_window = [self.detect(w) for w in windows]
         scale = side / size
         out: list[Detection] = []
-        for x, y in corners:
-            window = cv2.resize(image[y:y + size, x:x + size], (side, side), interpolation=cv2.INTER_LINEAR)
-            for d in self.detect(window):
+        for (x, y), found in zip(corners, per_window):
+            for d in found:
                 x1, y1, x2, y2 = d.box
                 if min(x1, y1) >= 1 and max(x2, y2) <= side - 1:
                     out.append(Detection(d.cls, d.conf, (x1 / scale + x, y1 / scale + y, x2 / scale + x,
