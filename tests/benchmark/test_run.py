@@ -129,6 +129,7 @@ def test_cli_tiny_run_with_the_shipped_model_writes_json(tmp_path, capsys):
     data = json.loads(out.read_text())
     assert isinstance(data["pipeline_ms_p50"], float) and data["paper_ms_p50"] is None and data["ratio"] is None
     assert data["ours"]["detectors"][0]["input_shape"] == [1, 3, 192, 320]
+    assert data["ours"]["detectors"][0]["lamp_look"] == {"windows": 8, "zoom": 1.5, "rows": 0.65}
     assert data["command"].startswith("tls-assist bench --frames 2")
 
 

@@ -36,7 +36,8 @@ from tls_assist.benchmark import paper_models
 from tls_assist.benchmark.frames import SOURCE_FOV_DEG, ThreeView, coverage, example_frames, load_three_views
 from tls_assist.benchmark.stats import summary
 from tls_assist.config import DEFAULT_MODEL, INT8_MODEL, SHIPPED, PipelineConfig, load_config
-from tls_assist.detection import OnnxDetector, TwoStageDetector
+from tls_assist.detection import LampLookDetector, OnnxDetector, TwoStageDetector, layer
+from tls_assist.detection.lamp_look import INPUT_SIDE
 from tls_assist.detection.yolo_decode import decode_yolo, plan_letterbox
 from tls_assist.errors import ConfigError
 from tls_assist.pipeline import Pipeline
@@ -152,15 +153,18 @@ def concurrent_detectors(detectors: Mapping[str, Any], pool: ThreadPoolExecutor)
 def _detector_facts(detectors: Mapping[str, Any], image_hw: tuple[int, int] | None) -> list[dict[str, Any]]:
     facts = []
     for families, det in _unique(detectors):
-        inner = getattr(det, "inner", det)
+        inner = layer(det, OnnxDetector) or getattr(det, "inner", det)
         item: dict[str, Any] = {"families": families, "type": type(inner).__name__}
         if isinstance(inner, OnnxDetector):
             item.update(model=str(inner.path), model_mb=round(inner.path.stat().st_size / 2**20, 1),
                         classes=list(inner.model_classes),
                         provider=getattr(inner, "provider", None) or inner.session.get_providers()[0],
                         threads=inner.session.get_session_options().intra_op_num_threads)
-            if isinstance(det, TwoStageDetector):
-                item["classifiers"] = [str(c.path) for c in det.classifiers]
+            two_stage, look = layer(det, TwoStageDetector), layer(det, LampLookDetector)
+            if two_stage is not None:
+                item["classifiers"] = [str(c.path) for c in two_stage.classifiers]
+            if look is not None:
+                item["lamp_look"] = {"windows": look.max_windows, "zoom": look.zoom, "rows": look.rows}
             if image_hw is not None:
                 item["input_shape"] = list(plan_letterbox(image_hw, inner.imgsz, inner.fixed_hw).buffer.shape)
         facts.append(item)
@@ -260,8 +264,8 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
     out = []
     hw = image.shape[:2]
     for families, wrapper in _unique(detectors):
-        det = getattr(wrapper, "inner", wrapper)
-        if not isinstance(det, OnnxDetector):
+        det = layer(wrapper, OnnxDetector)
+        if det is None:
             continue
         plan = plan_letterbox(hw, det.imgsz, det.fixed_hw)
         feed = {det.input_name: plan.fill(image)}
@@ -273,9 +277,17 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
             "decode_ms": _median_ms(lambda _: decode_yolo(output, plan, hw, det.thresholds, det.nms_iou), runs),
             "raw_candidates": int(output.shape[-1]),
         })
-        if isinstance(wrapper, TwoStageDetector):
-            found = det.detect(image)
-            crops = [(c, [d.box for d in found if d.cls in c.family]) for c in wrapper.classifiers]
+        found = det.detect(image)
+        look = layer(wrapper, LampLookDetector)
+        if look is not None:
+            corners = look.windows(image, found)
+            out[-1]["lamp_look_windows"] = len(corners)
+            out[-1]["lamp_look_ms"] = _median_ms(lambda _: look.inner.detect_windows(
+                image, look.windows(image, found), look.window, INPUT_SIDE), runs)
+            found = look.detect(image)
+        two_stage = layer(wrapper, TwoStageDetector)
+        if two_stage is not None:
+            crops = [(c, [d.box for d in found if d.cls in c.family]) for c in two_stage.classifiers]
             out[-1]["classified_boxes"] = sum(len(b) for _, b in crops)
             out[-1]["classify_ms"] = _median_ms(lambda _: [c.probabilities(image, b) for c, b in crops], runs)
     return out

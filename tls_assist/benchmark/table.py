@@ -143,13 +143,15 @@ def markdown(result: dict[str, Any]) -> str:
     if ours.get("detector_breakdown"):
         out += ["## Detector breakdown (ours, median ms)", "",
                 _row(["model", "input", "letterbox (resize + normalise)", "inference", "decode + NMS",
-                      "crop classifiers (crops)"]),
-                _row(["---"] * 6)]
+                      "second look (windows)", "crop classifiers (crops)"]),
+                _row(["---"] * 7)]
         for b in ours["detector_breakdown"]:
+            look = (f"{_f(b['lamp_look_ms']['p50'], 2)} ({b['lamp_look_windows']})" if "lamp_look_ms" in b
+                    else "-")
             classify = (f"{_f(b['classify_ms']['p50'], 2)} ({b['classified_boxes']})" if "classify_ms" in b
                         else "-")
             out.append(_row([b["families"], _shape(b["input_shape"]), _f(b["letterbox_ms"]["p50"], 2),
-                             _f(b["inference_ms"]["p50"], 2), _f(b["decode_ms"]["p50"], 2), classify]))
+                             _f(b["inference_ms"]["p50"], 2), _f(b["decode_ms"]["p50"], 2), look, classify]))
         out.append("")
 
     out += ["## Inference backends (ours)", "",

@@ -22,3 +22,17 @@ def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Map
     if classifiers:
         detector = TwoStageDetector(detector, classifiers, floors, nms_iou)
     return detector
+
+
+def layers(detector) -> list:
+    """The layers of a detection stage, outermost first: e.g. TwoStageDetector, LampLookDetector, OnnxDetector
+    (every wrapper keeps what it wraps in ``inner``)."""
+    out = [detector]
+    while "inner" in vars(out[-1]):
+        out.append(vars(out[-1])["inner"])
+    return out
+
+
+def layer(detector, kind: type):
+    """The first layer of ``detector`` that is a ``kind``, or None."""
+    return next((d for d in layers(detector) if isinstance(d, kind)), None)
