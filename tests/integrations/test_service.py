@@ -286,6 +286,9 @@ def test_sessions_share_the_loaded_model(monkeypatch):
         def detect(self, image):
             return list(RED)
 
+        def detect_windows(self, image, corners, size, side):  # the second look finds nothing more
+            return []
+
     classifiers = []
 
     class FakeCrop:
