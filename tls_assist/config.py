@@ -214,7 +214,8 @@ class PipelineConfig:
         if not 0.0 < self.detection.nms_iou <= 1.0:
             raise ConfigError(f"detection.nms_iou must lie in (0, 1], got {self.detection.nms_iou}")
         if self.detection.lamp_look_windows < 0:
-            raise ConfigError(f"detection.lamp_look_windows must be >= 0 (0 = off), got {self.detection.lamp_look_windows}")
+            raise ConfigError("detection.lamp_look_windows must be >= 0 (0 = off), got "
+                              f"{self.detection.lamp_look_windows}")
         if not 0.0 < self.detection.lamp_look_rows <= 1.0:
             raise ConfigError(f"detection.lamp_look_rows must lie in (0, 1], got {self.detection.lamp_look_rows}")
         if not 1.0 <= self.detection.lamp_look_zoom <= 4.0:

@@ -10,7 +10,7 @@ import pytest
 from factories import det
 from tls_assist.config import DEFAULT_MODEL, LIGHT_CLASSIFIER
 from tls_assist.detection import CropClassifier, LampLookDetector, OnnxDetector, TwoStageDetector, detection_stage
-from tls_assist.detection.lamp_look import INPUT_SIDE, lamp_blobs
+from tls_assist.detection.lamp_look import INPUT_SIDE, lamp_spots
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES, iou
 
 RED, AMBER, GREEN = (255, 40, 20), (255, 190, 0), (40, 255, 90)
@@ -36,7 +36,7 @@ def scene(spots=(), size=(200, 320)) -> np.ndarray:
     ((100, 50, 4, 4, (240, 240, 240)), False),  # white: not saturated
 ])
 def test_lamp_spots(spot, found):
-    spots = lamp_blobs(scene([spot]))
+    spots = lamp_spots(scene([spot]))
     assert bool(spots) == found
     if found:
         x, y, w, h, _ = spot
@@ -45,7 +45,7 @@ def test_lamp_spots(spot, found):
 
 
 def test_spots_come_largest_first():
-    spots = lamp_blobs(scene([(20, 20, 2, 2, RED), (200, 20, 6, 6, GREEN), (100, 20, 4, 4, AMBER)]))
+    spots = lamp_spots(scene([(20, 20, 2, 2, RED), (200, 20, 6, 6, GREEN), (100, 20, 4, 4, AMBER)]))
     assert [s[2] for s in spots] == [36, 16, 4]
 
 
@@ -160,6 +160,10 @@ def test_window_and_first_pass_lights_on_one_head(weak_conf, window_conf, kept):
     assert found == [{"first": first, "window": window}[k] for k in kept]
 
 
+def _rounded(d):
+    return d.cls, round(d.conf, 4), tuple(round(v, 2) for v in d.box)
+
+
 def test_eval_keeps_what_the_pipeline_keeps(example_frames):
     """`tls-assist eval` runs the detector at 0.001 (for AP) and filters at the operating thresholds; the
     pipeline proposes at the two-stage floors. With the second look on, both must report the same."""
@@ -176,9 +180,8 @@ def test_eval_keeps_what_the_pipeline_keeps(example_frames):
     for path in example_frames:
         image = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
         looked += bool(in_operation.inner.windows(image, in_operation.inner.inner.detect(image)))
-        expected = sorted((d.cls, round(d.conf, 4), tuple(round(v, 2) for v in d.box)) for d in in_operation.detect(image))
-        got = sorted((d.cls, round(d.conf, 4), tuple(round(v, 2) for v in d.box)) for d in in_eval.detect(image)
-                     if d.conf >= operating[d.cls])
+        expected = sorted(_rounded(d) for d in in_operation.detect(image))
+        got = sorted(_rounded(d) for d in in_eval.detect(image) if d.conf >= operating[d.cls])
         assert got == expected, path.name
     assert looked, "no example frame had a lamp to look at"
 

@@ -29,7 +29,7 @@ SIGN_COVER_CONF = 0.5
 SAME_HEAD_IOU = 0.3
 
 
-def lamp_blobs(image: np.ndarray, max_px: int = MAX_LAMP_PX, rows: float = 1.0) -> list[tuple[float, float, int]]:
+def lamp_spots(image: np.ndarray, max_px: int = MAX_LAMP_PX, rows: float = 1.0) -> list[tuple[float, float, int]]:
     """Lit lamp-coloured spots in the top ``rows`` fraction of an RGB frame as (centre x, centre y, lamp-coloured
     pixels), largest first: connected lit regions, at most ``max_px`` on a side and roughly round, with pixels
     of a lamp colour in them. The red bar is the small-head one: a second look verifies each spot, so missing a
@@ -99,7 +99,7 @@ class LampLookDetector:
             return []
         covers = [_grown(d.box) for d in found if d.conf >= self._cover.get(d.cls, np.inf)]
         corners: list[tuple[int, int]] = []
-        for cx, cy, _ in lamp_blobs(image, rows=self.rows):
+        for cx, cy, _ in lamp_spots(image, rows=self.rows):
             if any(_inside(cx, cy, b) for b in covers):
                 continue
             if any(abs(cx - x - size / 2) < size / 4 and abs(cy - y - size / 2) < size / 4 for x, y in corners):

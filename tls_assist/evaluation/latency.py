@@ -1,10 +1,11 @@
 """Latency of the detector stage and the size of a model.
 
-* Latency: median and p95 wall-clock ms of ``OnnxDetector.detect()`` (letterbox + inference + decode + NMS,
-  i.e. the whole detector stage) per frame after warm-up, at the operating thresholds, on a 720x1280 frame (the
-  panorama) and on the dataset's own frame size. Backends: onnxruntime on the CPU (always, with each thread
-  setting asked for), onnxruntime CUDA where ``CUDAExecutionProvider`` is available, OpenVINO on the CPU where
-  the ``openvino`` package is importable; the others are reported as skipped with the reason.
+* Latency: median and p95 wall-clock ms of the detection stage's ``detect()`` (letterbox + inference + decode +
+  NMS, the second look at lit lamps and the crop classifiers, as the pipeline runs them) per frame after
+  warm-up, at the operating thresholds, on a 720x1280 frame (the panorama) and on the dataset's own frame size.
+  Backends: onnxruntime on the CPU (always, with each thread setting asked for), onnxruntime CUDA where
+  ``CUDAExecutionProvider`` is available, OpenVINO on the CPU where the ``openvino`` package is importable; the
+  others are reported as skipped with the reason.
 * Size: the file size in MB (10^6 bytes) and the parameter count, the number of elements of the graph's
   initializers (weights and biases after export, so BatchNorm is already folded in). It is read with the
   ``onnx`` package when importable, else with the small protobuf reader below (``onnx`` is not a runtime
@@ -213,7 +214,8 @@ def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -
 def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float,
                     inputs: Mapping[str, np.ndarray], threads: Sequence[int] = (0,), runs: int = 30,
                     warmup: int = 5, backends: Sequence[str] | None = None,
-                    classifiers: Sequence[str] = (), lamp_look: tuple[int, float, float] = (0, 1.5, 1.0)) -> dict[str, Any]:
+                    classifiers: Sequence[str] = (), lamp_look: tuple[int, float, float] = (0, 1.5, 1.0)
+                    ) -> dict[str, Any]:
     """Rows {backend, threads, input, median_ms, p95_ms, ...} for each backend x thread setting x input."""
     if backends is None:
         backends, notes = available_backends()

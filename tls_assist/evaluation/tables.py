@@ -147,7 +147,8 @@ def render(results: Mapping[str, Any]) -> str:
                   "prediction height, value (count)", bucket_table(m),
                   "#### Light state confusion (class-agnostic matches, IoU 0.5, operating point)",
                   confusion_table(m),
-                  "#### Latency (detect(): letterbox + inference + decode + NMS)", latency_table(m),
+                  "#### Latency (the detection stage: letterbox, inference, decode + NMS, second look, classifiers)",
+                  latency_table(m),
                   "#### Targets", targets_table(m)]
         if m.get("contact_sheets"):
             parts += ["#### Contact sheets of the errors (operating point, largest first)",
