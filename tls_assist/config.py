@@ -115,6 +115,10 @@ class DetectionConfig:
     threads: int = param(0, "CPU threads of the inference session; 0 lets the backend choose")
     imgsz: int = param(1280, "longest side of the detector input in pixels (letterboxed, stride 32)")
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")
+    rows: float = param(
+        0.8, "top fraction of each frame the detector sees: lights and signs stand above the road (in the CARLA "
+        "training frames 99 % of them end above 0.55 of the height); below lie road and bonnet"
+    )
     lamp_look_windows: int = param(
         8, "second look: at most this many windows per frame around lit red / amber / green spots that no light "
         "proposal covers are enlarged and run through the detector again, their lights added; 0 = off"
@@ -216,8 +220,11 @@ class PipelineConfig:
         if self.detection.lamp_look_windows < 0:
             raise ConfigError("detection.lamp_look_windows must be >= 0 (0 = off), got "
                               f"{self.detection.lamp_look_windows}")
-        if not 0.0 < self.detection.lamp_look_rows <= 1.0:
-            raise ConfigError(f"detection.lamp_look_rows must lie in (0, 1], got {self.detection.lamp_look_rows}")
+        if not 0.0 < self.detection.rows <= 1.0:
+            raise ConfigError(f"detection.rows must lie in (0, 1], got {self.detection.rows}")
+        if not 0.0 < self.detection.lamp_look_rows <= self.detection.rows:
+            raise ConfigError(f"detection.lamp_look_rows must lie in (0, detection.rows = {self.detection.rows}], "
+                              f"got {self.detection.lamp_look_rows}")
         if not 1.0 <= self.detection.lamp_look_zoom <= 4.0:
             raise ConfigError(f"detection.lamp_look_zoom must lie in [1, 4], got {self.detection.lamp_look_zoom}")
         pre = self.preprocessing

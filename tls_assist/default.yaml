@@ -66,6 +66,8 @@ detection:
   imgsz: 1280
   # IoU above which two boxes of one class are the same object
   nms_iou: 0.5
+  # top fraction of each frame the detector sees: lights and signs stand above the road (in the CARLA training frames 99 % of them end above 0.55 of the height); below lie road and bonnet
+  rows: 0.8
   # second look: at most this many windows per frame around lit red / amber / green spots that no light proposal covers are enlarged and run through the detector again, their lights added; 0 = off
   lamp_look_windows: 8
   # enlargement of the second look's windows (frame pixels to network pixels)

@@ -80,7 +80,7 @@ class Pipeline:
         for model, thresholds in wanted.values():
             by_file.setdefault(str(Path(model).resolve()), {}).update(thresholds)
         sessions = {path: OnnxDetector(path, thresholds, det.imgsz, det.nms_iou, det.threads, det.backend,
-                                       det.precision, det.provider)
+                                       det.precision, det.provider, det.rows)
                     for path, thresholds in by_file.items()}
         detectors = {family: sessions[str(Path(model).resolve())] for family, (model, _) in wanted.items()}
         # the second look and the crop classifiers wrap the session they serve, so a fused model still runs once

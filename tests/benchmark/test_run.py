@@ -128,7 +128,7 @@ def test_cli_tiny_run_with_the_shipped_model_writes_json(tmp_path, capsys):
     assert "| ours (defaults + detection.imgsz=320)" in table and "paper row missing" in table
     data = json.loads(out.read_text())
     assert isinstance(data["pipeline_ms_p50"], float) and data["paper_ms_p50"] is None and data["ratio"] is None
-    assert data["ours"]["detectors"][0]["input_shape"] == [1, 3, 192, 320]
+    assert data["ours"]["detectors"][0]["input_shape"] == [1, 3, 160, 320]  # the top 0.8 of 720x1280, / 4
     assert data["ours"]["detectors"][0]["lamp_look"] == {"windows": 8, "zoom": 1.5, "rows": 0.65}
     assert data["command"].startswith("tls-assist bench --frames 2")
 

@@ -95,3 +95,19 @@ def test_an_unavailable_provider_is_refused_with_the_ones_there_are():
     with pytest.raises(ModelError, match="not available here; available: .*CPUExecutionProvider"):
         OnnxDetector(DEFAULT_MODEL, ALL, provider="NoSuchExecutionProvider")
     assert OnnxDetector(DEFAULT_MODEL, ALL).provider == "CPUExecutionProvider"
+
+
+@pytest.mark.parametrize("rows", [0.5, 0.8, 1.0])
+def test_the_detector_sees_the_top_rows_only(example_frames, rows):
+    from tls_assist.types import iou
+
+    image = cv2.cvtColor(cv2.imread(str(example_frames[6])), cv2.COLOR_BGR2RGB)
+    full = OnnxDetector(DEFAULT_MODEL, ALL, imgsz=640).detect(image)
+    top = OnnxDetector(DEFAULT_MODEL, ALL, imgsz=640, rows=rows)
+    found = top.detect(image)
+    assert top.seen(image).shape[0] == round(380 * rows)
+    assert all(d.box[3] <= 380 * rows for d in found)
+    # an object well inside the rows seen is found in the same place (frame coordinates)
+    inside = [d for d in full if d.box[3] < 380 * rows - 10]
+    assert inside, "no detection high enough on this frame"
+    assert max(iou(d.box, inside[0].box) for d in found) > 0.8

@@ -166,7 +166,8 @@ def _detector_facts(detectors: Mapping[str, Any], image_hw: tuple[int, int] | No
             if look is not None:
                 item["lamp_look"] = {"windows": look.max_windows, "zoom": look.zoom, "rows": look.rows}
             if image_hw is not None:
-                item["input_shape"] = list(plan_letterbox(image_hw, inner.imgsz, inner.fixed_hw).buffer.shape)
+                seen_hw = (inner.seen_height(image_hw[0]), image_hw[1])
+                item["input_shape"] = list(plan_letterbox(seen_hw, inner.imgsz, inner.fixed_hw).buffer.shape)
         facts.append(item)
     return facts
 
@@ -262,17 +263,18 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
     """Median ms of the parts of each ONNX detector on one prepared image: letterbox (resize + normalise into
     the reused input buffer), inference (session.run), decode (boxes, thresholds, NMS)."""
     out = []
-    hw = image.shape[:2]
     for families, wrapper in _unique(detectors):
         det = layer(wrapper, OnnxDetector)
         if det is None:
             continue
+        seen = det.seen(image)
+        hw = seen.shape[:2]
         plan = plan_letterbox(hw, det.imgsz, det.fixed_hw)
-        feed = {det.input_name: plan.fill(image)}
+        feed = {det.input_name: plan.fill(seen)}
         output = det.session.run(None, feed)[0]
         out.append({
             "families": families, "input_shape": list(plan.buffer.shape),
-            "letterbox_ms": _median_ms(lambda _: plan.fill(image), runs),
+            "letterbox_ms": _median_ms(lambda _: plan.fill(seen), runs),
             "inference_ms": _median_ms(lambda _: det.session.run(None, feed), runs),
             "decode_ms": _median_ms(lambda _: decode_yolo(output, plan, hw, det.thresholds, det.nms_iou), runs),
             "raw_candidates": int(output.shape[-1]),

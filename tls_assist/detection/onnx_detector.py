@@ -51,7 +51,8 @@ class OnnxDetector:
 
     def __init__(self, model_path: str | Path, thresholds: Mapping[str, float], imgsz: int = 1280,
                  nms_iou: float = 0.5, threads: int = 0, backend: str = "onnxruntime",
-                 precision: str = "default", provider: str = "CPUExecutionProvider") -> None:
+                 precision: str = "default", provider: str = "CPUExecutionProvider", rows: float = 1.0) -> None:
+        """``rows``: the top fraction of each frame the network sees (``detection.rows``)."""
         import onnxruntime as ort
 
         self.path = Path(model_path)
@@ -81,6 +82,7 @@ class OnnxDetector:
         self.thresholds = np.array([thresholds.get(n, np.inf) for n in self.model_classes], dtype=np.float32)
         self.imgsz = imgsz
         self.nms_iou = nms_iou
+        self.rows = float(rows)
         self.backend = backend
         if backend == "openvino":
             from tls_assist.detection.openvino_session import OpenVinoSession
@@ -96,6 +98,17 @@ class OnnxDetector:
         if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
             raise InputError(f"detector input must be an H x W x 3 uint8 RGB array, got "
                              f"{getattr(image, 'shape', type(image).__name__)}")
+        return self._run(self.seen(image))
+
+    def seen(self, image: np.ndarray) -> np.ndarray:
+        """The part of a frame the network sees: its top ``rows`` (a view, whose pixel coordinates are the
+        frame's)."""
+        return image[: self.seen_height(image.shape[0])]
+
+    def seen_height(self, height: int) -> int:
+        return height if self.rows >= 1.0 else max(1, int(round(height * self.rows)))
+
+    def _run(self, image: np.ndarray) -> list[Detection]:
         hw = image.shape[:2]
         plan = self._plans.get(hw)
         if plan is None:
@@ -126,7 +139,7 @@ class OnnxDetector:
             outputs = self.session.run(None, {self.input_name: batch})[0]
             per_window = [self._decoded(outputs[i:i + 1], plan, (side, side)) for i in range(len(windows))]
         else:
-            per_window = [self.detect(w) for w in windows]
+            per_window = [self._run(w) for w in windows]
         scale = side / size
         out: list[Detection] = []
         for (x, y), found in zip(corners, per_window):

@@ -53,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(f"--{family}-classifier", metavar="C.onnx|shipped|none",
                        help=f"crop classifier re-labelling detected {family}s (default: detection.{family}_classifier "
                             "of the config; shipped = the shipped one, none = the detector's own classes)")
+    p.add_argument("--rows", type=float, metavar="F",
+                   help="top fraction of each frame the detector sees (default: detection.rows of the config)")
     p.add_argument("--lamp-look-windows", type=int, metavar="N",
                    help="second look at uncovered lit lamps: at most N windows per frame, 0 = off (default: "
                         "detection.lamp_look_windows of the config)")
@@ -101,6 +103,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--conf must lie in [0, 1], got {args.conf}")
     if args.latency_runs < 0 or args.limit is not None and args.limit < 1:
         raise InputError("--latency-runs must be >= 0 and --limit >= 1")
+    rows = args.rows if args.rows is not None else det.rows
+    if not 0.0 < rows <= 1.0:
+        raise InputError(f"--rows must lie in (0, 1], got {rows}")
+    look_rows = min(det.lamp_look_rows, rows)  # the second look searches no lower than the detector sees
     if args.lamp_look_windows is not None and args.lamp_look_windows < 0:
         raise InputError(f"--lamp-look-windows must be >= 0 (0 = off), got {args.lamp_look_windows}")
     dataset = load_dataset(args.data, args.split, args.names)
@@ -124,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
         contact_sheets=args.contact_sheets,
         lamp_look_windows=args.lamp_look_windows if args.lamp_look_windows is not None else det.lamp_look_windows,
         lamp_look_zoom=det.lamp_look_zoom,
-        lamp_look_rows=det.lamp_look_rows,
+        lamp_look_rows=look_rows,
+        rows=rows,
         classifiers=[c for c in (_classifier(args.sign_classifier, det, "signs"),
                                  _classifier(args.light_classifier, det, "lights")) if c],
     )

@@ -181,8 +181,9 @@ def available_backends() -> tuple[list[str], list[str]]:
 
 def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float, threads: int,
                   backend: str = "onnxruntime-cpu", classifiers: Sequence[str] = (),
-                  lamp_look: tuple[int, float, float] = (0, 1.5, 1.0)):
-    """The detection stage as the pipeline builds it: ``lamp_look`` = (windows, zoom, rows) of the second look."""
+                  lamp_look: tuple[int, float, float] = (0, 1.5, 1.0), rows: float = 1.0):
+    """The detection stage as the pipeline builds it: ``rows`` = ``detection.rows``, ``lamp_look`` = (windows,
+    zoom, rows) of the second look."""
     from tls_assist.detection import CropClassifier, OnnxDetector, detection_stage
     from tls_assist.detection.crop_classifier import proposal_thresholds
 
@@ -194,7 +195,7 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
     engine, provider = engines[backend]
     second = [CropClassifier(c) for c in classifiers]
     det = OnnxDetector(model, proposal_thresholds(thresholds, second), imgsz=imgsz, nms_iou=nms_iou,
-                       threads=threads, backend=engine, provider=provider)
+                       threads=threads, backend=engine, provider=provider, rows=rows)
     if engine == "onnxruntime" and det.provider != provider:
         raise RuntimeError("onnxruntime fell back to the CPU")
     return detection_stage(det, second, thresholds, nms_iou, *lamp_look)
@@ -214,31 +215,32 @@ def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -
 def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float,
                     inputs: Mapping[str, np.ndarray], threads: Sequence[int] = (0,), runs: int = 30,
                     warmup: int = 5, backends: Sequence[str] | None = None,
-                    classifiers: Sequence[str] = (), lamp_look: tuple[int, float, float] = (0, 1.5, 1.0)
-                    ) -> dict[str, Any]:
+                    classifiers: Sequence[str] = (), lamp_look: tuple[int, float, float] = (0, 1.5, 1.0),
+                    rows: float = 1.0) -> dict[str, Any]:
     """Rows {backend, threads, input, median_ms, p95_ms, ...} for each backend x thread setting x input."""
     if backends is None:
         backends, notes = available_backends()
     else:
         notes = []
-    rows = []
+    timed = []
     load_before = _loadavg()
     for backend in backends:
         for n_threads in (threads if backend != "onnxruntime-cuda" else threads[:1]):
             try:
-                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, lamp_look)
+                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, lamp_look,
+                                    rows)
             except Exception as exc:  # a backend that cannot load the model is a note, not a failure
                 notes.append(f"{backend} (threads {n_threads}) skipped: {exc}")
                 break
             for name, image in inputs.items():
                 stats = time_calls(lambda: det.detect(image), runs, warmup)
-                rows.append({"backend": backend, "threads": n_threads, "input": name,
+                timed.append({"backend": backend, "threads": n_threads, "input": name,
                              "input_hw": list(image.shape[:2]), **stats})
     load_after = _loadavg()
     if load_before is not None and load_after is not None and max(load_before, load_after) > 1.5 * _cpus():
         notes.append(f"the machine was busy while timing (1-min load average {load_before:.1f} -> {load_after:.1f} on "
                      f"{_cpus()} CPUs): the times are pessimistic")
-    return {"rows": rows, "notes": notes, "loadavg_1m": [load_before, load_after], "cpus": _cpus()}
+    return {"rows": timed, "notes": notes, "loadavg_1m": [load_before, load_after], "cpus": _cpus()}
 
 
 def _loadavg() -> float | None:

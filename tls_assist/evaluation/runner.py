@@ -36,6 +36,7 @@ class EvalSettings:
     progress: bool = False
     contact_sheets: str | None = None  # folder for the error contact sheets of each model (None = none)
     classifiers: list[str] = field(default_factory=list)  # crop classifiers of the second stage (none = off)
+    rows: float = 1.0  # top fraction of each frame the detector sees (detection.rows)
     lamp_look_windows: int = 0  # the second look at lit lamps (detection.lamp_look_windows; 0 = off)
     lamp_look_zoom: float = 1.5
     lamp_look_rows: float = 1.0
@@ -46,7 +47,7 @@ class EvalSettings:
                 "ap_method": self.ap_method, "latency_runs": self.latency_runs,
                 "latency_warmup": self.latency_warmup, "limit": self.limit,
                 "contact_sheets": self.contact_sheets, "classifiers": self.classifiers,
-                "lamp_look_windows": self.lamp_look_windows, "lamp_look_zoom": self.lamp_look_zoom,
+                "rows": self.rows, "lamp_look_windows": self.lamp_look_windows, "lamp_look_zoom": self.lamp_look_zoom,
                 "lamp_look_rows": self.lamp_look_rows}
 
 
@@ -80,7 +81,8 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
     info = lat.model_info(model)
     # one low-confidence run gives AP and (filtered at the operating thresholds) P/R/F1, see metrics
     low = {c: min(settings.min_conf, float(settings.thresholds.get(c, 0.25))) for c in ALL_CLASSES}
-    session = OnnxDetector(model, low, imgsz=settings.imgsz, nms_iou=settings.nms_iou, threads=settings.threads[0])
+    session = OnnxDetector(model, low, imgsz=settings.imgsz, nms_iou=settings.nms_iou, threads=settings.threads[0],
+                           rows=settings.rows)
     classes = list(session.model_classes)
     operating = {c: float(settings.thresholds.get(c, 0.25)) for c in classes}
     classifiers = [CropClassifier(c) for c in settings.classifiers]
@@ -110,7 +112,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
                                       settings.latency_runs, settings.latency_warmup,
                                       classifiers=settings.classifiers,
                                       lamp_look=(settings.lamp_look_windows, settings.lamp_look_zoom,
-                                                 settings.lamp_look_rows))
+                                                 settings.lamp_look_rows), rows=settings.rows)
     panorama = [r for r in latency["rows"] if r["backend"] == "onnxruntime-cpu" and r["input"] == "720x1280"]
     pano_ms = panorama[0]["median_ms"] if panorama else None
     targets = check_targets(report, pano_ms)

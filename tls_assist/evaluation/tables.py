@@ -133,6 +133,7 @@ def render(results: Mapping[str, Any]) -> str:
         f"P/R/F1 at IoU 0.5 at the operating thresholds; mAP over classes with GT; groups pool counts.",
         *(f"* {n}" for n in ds.get("notes", [])),
         "* second stage: " + (", ".join(f"`{Path(c).name}`" for c in s.get("classifiers", [])) or "none (detector only)"),
+        f"* the detector sees the top {s.get('rows', 1.0)} of each frame",
         "* second look at lit lamps: " + (f"up to {s['lamp_look_windows']} windows per frame, enlarged "
                                           f"{s['lamp_look_zoom']}x, top {s['lamp_look_rows']} of the frame"
                                           if s.get("lamp_look_windows") else "off"),
