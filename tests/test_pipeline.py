@@ -1,6 +1,8 @@
 """The stages wired together, with a scripted detector standing in for the model (the real model is exercised
 end to end in tests/cli and tests/detection)."""
 
+import json
+
 import numpy as np
 import pytest
 from factories import at
@@ -208,3 +210,28 @@ def test_the_second_look_follows_the_config(overrides, looks):
     assert isinstance(stage.inner, LampLookDetector) == looks
     if looks:
         assert (stage.inner.max_windows, stage.inner.zoom, stage.inner.rows) == (8, 1.5, 0.65)
+
+
+@pytest.mark.parametrize("detection", [
+    ("speed_30", 0.9, (107.5, 181.0, 114.1, 190.96)),  # 9.96 px tall: recorded as 10.0, the height floor
+    ("speed_30", 0.24996, (100.0, 100.0, 110.0, 125.0)),  # under the confidence floor: not recorded at all
+    ("red", 0.24996, (10.0, 10.0, 18.0, 30.0)),
+    ("red", 0.6, (10.0, 10.0, 18.0, 30.0)),
+])
+def test_a_replay_of_the_record_reproduces_the_decision(detection):
+    import numpy as np
+
+    from tls_assist.types import ALL_CLASSES, Detection
+
+    class Fixed:
+        class_names = list(ALL_CLASSES)
+
+        def detect(self, image):
+            return [Detection(*detection)]
+
+    image = np.random.default_rng(0).integers(0, 255, (380, 640, 3), dtype=np.uint8)
+    live = Pipeline(detectors={"lights": Fixed(), "signs": Fixed()}).step(image)
+    record = json.loads(json.dumps(live.to_record()))
+    found, size = parse_replay_record(record)
+    replayed = Pipeline(detectors={"lights": Fixed(), "signs": Fixed()}).decide(found, size)
+    assert (replayed.light_raw, replayed.sign, replayed.message) == (live.light_raw, live.sign, live.message)

@@ -135,6 +135,9 @@ class Pipeline:
             return FrameResult(frame=frame, source=source, error=str(exc), timings_ms=clock.timings)
         clock.lap("preprocess")
         detections, changes = self._detect(prepared.image, clock)
+        # decide on what the record holds, so that `tls-assist replay` reproduces every decision (a 9.96 px sign
+        # recorded as 10.0 px would pass the height filter on replay only)
+        detections = [d.recorded() for d in detections]
         reasons = [f"preprocessing: {r}" for r in prepared.reasons]
         reasons += [f"detection: {note}" for note in changes]
         result = self._decide(frame, source, detections, prepared.size, prepared.view, reasons, clock)

@@ -64,8 +64,13 @@ class Detection:
     def is_sign(self) -> bool:
         return self.cls in SIGN_CLASSES
 
+    def recorded(self) -> "Detection":
+        """This detection at the precision of the output records (conf 4 decimals, box 0.1 px)."""
+        return Detection(self.cls, round(self.conf, 4), tuple(round(v, 1) for v in self.box))
+
     def to_dict(self) -> dict[str, Any]:
-        return {"cls": self.cls, "conf": round(self.conf, 4), "box": [round(v, 1) for v in self.box]}
+        r = self.recorded()
+        return {"cls": r.cls, "conf": r.conf, "box": list(r.box)}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "Detection":
