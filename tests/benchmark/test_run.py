@@ -91,6 +91,8 @@ def test_cached_paper_models_are_found_and_configured(tmp_path):
     assert config.detection.light_model.endswith("yolo11x_lights.onnx")
     assert config.detection.sign_model.endswith("yolo11l_signs.onnx")
     assert config.detection.imgsz == 640 and config.preprocessing.colour_order == "bgra"
+    det = config.detection  # the paper's stage: whole frame, no crop classifiers, no second look
+    assert (det.rows, det.lamp_look_windows, det.sign_classifier, det.light_classifier) == (1.0, 0, "none", "none")
     classes = {m.family: m.classes for m in paper_models.PAPER_MODELS}
     assert classes == {"lights": LIGHT_STATES, "signs": SIGN_CLASSES}
 

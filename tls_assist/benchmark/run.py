@@ -91,8 +91,12 @@ def make_config(options: BenchOptions, extra: Mapping[str, Any] | None = None) -
 
 
 def paper_overrides(paths: Mapping[str, Path]) -> dict[str, Any]:
+    """The paper's detection stage: its two models on the whole frame, nothing after them (no crop classifiers,
+    no second look: those are ours)."""
     return {"detection.light_model": str(Path(paths["lights"]).resolve()),
-            "detection.sign_model": str(Path(paths["signs"]).resolve())}
+            "detection.sign_model": str(Path(paths["signs"]).resolve()),
+            "detection.rows": 1.0, "detection.lamp_look_windows": 0,
+            "detection.sign_classifier": "none", "detection.light_classifier": "none"}
 
 
 def _config_facts(config: PipelineConfig) -> dict[str, Any]:
