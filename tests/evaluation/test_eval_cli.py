@@ -115,6 +115,7 @@ def test_the_crop_classifier_flags_speak_the_configs_words(labelled, capsys, fla
     res = json.loads(capsys.readouterr().out)
     assert [Path(c).name for c in res["settings"]["classifiers"]] == expected
     assert res["settings"]["lamp_look_windows"] == 8  # the config's second look
+    assert res["settings"]["rows"] == 0.8 and res["settings"]["lamp_look_rows"] == 0.65
 
 
 @needs_model
@@ -149,6 +150,7 @@ def test_two_models_give_two_rows_and_json_to_stdout(labelled, capsys):
     (["--data", "{data}", "--imgsz", "100", "--model", "{data}"], "multiple of 32"),
     (["--data", "{data}", "--conf", "2", "--model", "{data}"], "--conf must lie in"),
     (["--data", "{data}", "--lamp-look-windows", "-1", "--model", "{data}"], "--lamp-look-windows must be >= 0"),
+    (["--data", "{data}", "--rows", "0", "--model", "{data}"], "--rows must lie in (0, 1]"),
 ])
 def test_usage_errors_exit_2(tmp_path, capsys, args, message):
     data = tmp_path / "data.yaml"
