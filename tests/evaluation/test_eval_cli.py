@@ -72,7 +72,7 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     rc = main(["--data", str(data), "--model", str(MODEL), "--imgsz", "640", "--conf", repr(t),
                "--latency-runs", "2", "--latency-warmup", "1", "--json", str(out), "--no-progress",
                "--contact-sheets", str(tmp_path / "sheets"), "--sign-classifier", "none", "--light-classifier", "none",
-               "--lamp-look-windows", "0"])  # the labels are the detector's first pass
+               "--lamp-look-windows", "0", "--rows", "1"])  # the labels are the detector's first pass, whole frame
     assert rc == 0
     text = capsys.readouterr().out
     for heading in ("### Models (Table I)", "#### Per class", "#### By object height", "#### Light state confusion",
