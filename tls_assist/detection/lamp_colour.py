@@ -29,12 +29,17 @@ SMALL_RED_SAT_MIN = 110
 LAMP_COLOURS: tuple[str, ...] = ("red", "yellow", "green")
 
 
+def lit_mask(hsv: np.ndarray) -> np.ndarray:
+    """uint8 mask (255 = lit) of the bright, strongly saturated pixels of an HSV image, whatever their hue."""
+    return cv2.inRange(hsv, (0, SAT_MIN, VAL_MIN), (180, 255, 255))
+
+
 def lit_masks(hsv: np.ndarray, red_sat_min: int = RED_SAT_MIN) -> dict[str, np.ndarray]:
-    """uint8 masks (255 = lit) of lit red / yellow / green pixels of an HSV (OpenCV convention) image. Single-
-    channel thresholds: the second look runs this on every frame, and three-channel ``inRange`` calls cost 5x
-    (``extractChannel``, because ``cv2.split`` was 10x slower than it on a 720x1280 frame)."""
-    hue, sat, val = (cv2.extractChannel(hsv, i) for i in range(3))
-    lit = cv2.bitwise_and(cv2.inRange(sat, SAT_MIN, 255), cv2.inRange(val, VAL_MIN, 255))
+    """uint8 masks (255 = lit) of lit red / yellow / green pixels of an HSV (OpenCV convention) image. The hue
+    bands are single-channel thresholds (``extractChannel``: ``cv2.split`` was 10x slower on a 720x1280
+    frame)."""
+    hue, sat = cv2.extractChannel(hsv, 0), cv2.extractChannel(hsv, 1)
+    lit = lit_mask(hsv)
     true_red = cv2.bitwise_and(cv2.bitwise_or(cv2.inRange(hue, 0, 6), cv2.inRange(hue, 160, 180)),
                                cv2.inRange(sat, red_sat_min, 255))
     red = cv2.bitwise_and(lit, cv2.bitwise_or(true_red, cv2.inRange(hue, 7, 20)))

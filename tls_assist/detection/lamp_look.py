@@ -14,7 +14,8 @@ from typing import Mapping, Sequence
 import cv2
 import numpy as np
 
-from tls_assist.detection.lamp_colour import SAT_MIN, SMALL_RED_SAT_MIN, VAL_MIN, lit_masks
+from tls_assist.detection.lamp_colour import SMALL_RED_SAT_MIN, lit_mask, lit_masks
+from tls_assist.detection.onnx_detector import top_rows
 from tls_assist.types import LIGHT_STATES, Detection, iou
 
 #: Network input side of a window (a multiple of the stride 32); the frame window is INPUT_SIDE / zoom pixels.
@@ -35,10 +36,8 @@ def lamp_spots(image: np.ndarray, max_px: int = MAX_LAMP_PX, rows: float = 1.0) 
     of a lamp colour in them. The red bar is the small-head one: a second look verifies each spot, so missing a
     dim lamp costs more than a false spot. The colour rule runs only inside the lit regions' boxes: on the whole
     frame it cost 3x."""
-    top = image[: max(1, int(round(image.shape[0] * rows)))]
-    hsv = cv2.cvtColor(top, cv2.COLOR_RGB2HSV)
-    lit = cv2.inRange(hsv, (0, SAT_MIN, VAL_MIN), (180, 255, 255))
-    contours, _ = cv2.findContours(lit, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    hsv = cv2.cvtColor(image[: top_rows(image.shape[0], rows)], cv2.COLOR_RGB2HSV)
+    contours, _ = cv2.findContours(lit_mask(hsv), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     spots = []
     for contour in contours:
         x, y, w, h = cv2.boundingRect(contour)

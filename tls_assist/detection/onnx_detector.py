@@ -45,6 +45,11 @@ def open_session(path: Path, threads: int, providers: list[str], what: str):
                          "model") from None
 
 
+def top_rows(height: int, fraction: float) -> int:
+    """How many rows the top ``fraction`` of a frame ``height`` rows tall holds (at least one)."""
+    return height if fraction >= 1.0 else max(1, int(round(height * fraction)))
+
+
 class OnnxDetector:
     """A YOLO detector on ONNX Runtime (CPU). ``thresholds`` maps class name -> confidence floor; classes absent
     from it are never reported, so one fused model can serve as the light detector and the sign detector."""
@@ -106,7 +111,7 @@ class OnnxDetector:
         return image[: self.seen_height(image.shape[0])]
 
     def seen_height(self, height: int) -> int:
-        return height if self.rows >= 1.0 else max(1, int(round(height * self.rows)))
+        return top_rows(height, self.rows)
 
     def _run(self, image: np.ndarray) -> list[Detection]:
         hw = image.shape[:2]
