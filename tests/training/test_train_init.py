@@ -47,6 +47,41 @@ def test_dataset_settings_reach_the_command_line():
     assert "--dataset-set downscale_p=0.3 --dataset-set rare_state_centre=true" in tr.command_line(a)
 
 
+def test_prune_reaches_the_command_line():
+    a = tr.parse_args(["--init", str(tr.DEFAULT_ONNX), "--prune", "0.5", "--run-dir", "runs/pr"])
+    assert a.prune == 0.5
+    assert f"--init {tr.DEFAULT_ONNX} --prune 0.5" in tr.command_line(a)
+    assert "--prune" not in tr.command_line(tr.parse_args(["--init", str(tr.DEFAULT_ONNX)]))
+
+
+def test_distill_reaches_the_command_line():
+    a = tr.parse_args(["--init", str(tr.DEFAULT_ONNX), "--prune", "0.5", "--distill", str(tr.DEFAULT_ONNX)])
+    assert a.distill == tr.DEFAULT_ONNX
+    assert f"--prune 0.5 --distill {tr.DEFAULT_ONNX}" in tr.command_line(a)
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["--distill", str(tr.DEFAULT_ONNX)], "--distill"),  # no student
+    (["--init", str(tr.DEFAULT_ONNX), "--distill", "no/such/teacher.pt"], "--distill"),
+])
+def test_bad_distill_is_a_usage_error(argv, flag, capsys):
+    with pytest.raises(SystemExit) as e:
+        tr.parse_args(argv)
+    assert e.value.code == 2 and flag in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [
+    ["--prune", "0.5"],  # nothing to prune: pruning starts from trained weights
+    ["--init", str(tr.DEFAULT_ONNX), "--prune", "0"],
+    ["--init", str(tr.DEFAULT_ONNX), "--prune", "1"],
+    ["--init", str(tr.DEFAULT_ONNX), "--prune", "-0.2"],
+])
+def test_bad_prune_is_a_usage_error(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        tr.parse_args(argv)
+    assert e.value.code == 2 and "--prune" in capsys.readouterr().err
+
+
 def test_bad_dataset_setting_is_a_usage_error(capsys):
     with pytest.raises(SystemExit) as e:
         tr.parse_args(["--dataset-set", "downscale=0.3"])

@@ -106,6 +106,44 @@ def _import_ultralytics(threads: int):
     return YOLO
 
 
+def _trainer():
+    """Ultralytics' detection trainer, except that a pruned model (see ``prune.py``) is trained as the module it
+    is: the stock trainer rebuilds every model from its yaml, which has the unpruned widths."""
+    import torch
+    from ultralytics.models.yolo.detect import DetectionTrainer
+
+    from tls_assist.training.prune import is_pruned
+
+    class Trainer(DetectionTrainer):
+        def get_model(self, cfg=None, weights=None, verbose=True):
+            if isinstance(weights, torch.nn.Module) and is_pruned(weights):
+                return weights.float()
+            return super().get_model(cfg=cfg, weights=weights, verbose=verbose)
+
+    return Trainer
+
+
+def _pruned_checkpoint(init: Path, ratio: float, run_dir: Path, preset: dict, rec: dict) -> Path:
+    """``--prune``: the init weights pruned (``prune.py``), saved as ``<run-dir>/pruned_init.pt``; what was pruned
+    goes into the run's init record."""
+    import torch
+    import ultralytics
+    from ultralytics.nn.tasks import load_checkpoint
+
+    from tls_assist.training.prune import prune
+
+    model, _ = load_checkpoint(str(init))
+    rec["pruned"] = prune(model, ratio, preset["train"]["imgsz"])
+    model.args = {"imgsz": preset["train"]["imgsz"], "task": "detect", "model": preset["model"]}
+    out = run_dir / "pruned_init.pt"
+    torch.save({"version": ultralytics.__version__, "model": model.half(), "ema": None, "updates": None,
+                "optimizer": None, "epoch": -1, "best_fitness": None, "train_args": dict(model.args),
+                "pruned_from": str(init)}, out)
+    print(f"pruned {init} by {ratio:g}: GMACs {rec['pruned']['gmacs']}, M params {rec['pruned']['params_m']} -> "
+          f"{out}", flush=True)
+    return out
+
+
 def _finished(last_pt: Path) -> bool:
     import torch
 
@@ -161,14 +199,16 @@ def reuse_dataset(src: Path, run_dir: Path) -> Path:
     return dst
 
 
-def _checkpoint_from_export(onnx_path: Path, run_dir: Path, preset: dict, rec: dict) -> Path:
-    """``--init`` with an exported ONNX model: rebuild its trainable checkpoint (BatchNorms calibrated on every
-    sixth training tile) as ``<run-dir>/init_from_onnx.pt`` and note it in the run's init record."""
+def _checkpoint_from_export(onnx_path: Path, run_dir: Path, preset: dict, rec: dict, role: str = "init") -> Path:
+    """``--init`` (or ``--distill``) with an exported ONNX model: rebuild its trainable checkpoint (BatchNorms
+    calibrated on every sixth training tile) as ``<run-dir>/<role>_from_onnx.pt`` and note it in the run's init
+    record (``converted``, or ``teacher_converted``)."""
     from tls_assist.training.onnx_weights import checkpoint_from_onnx
 
-    out = run_dir / "init_from_onnx.pt"
+    out = run_dir / f"{role}_from_onnx.pt"
     tiles = sorted((run_dir / "dataset" / "images" / "train").glob("*.jpg"))[::6]
-    rec["converted"] = checkpoint_from_onnx(onnx_path, out, tiles, preset["model"], preset["train"]["imgsz"])
+    key = "converted" if role == "init" else f"{role}_converted"
+    rec[key] = checkpoint_from_onnx(onnx_path, out, tiles, preset["model"], preset["train"]["imgsz"])
     print(f"rebuilt a trainable checkpoint from {onnx_path}: {out}", flush=True)
     return out
 
@@ -182,9 +222,12 @@ def finetune_args(preset: str, overrides: dict | None = None) -> dict:
 
 
 def train(preset: str, run_dir: Path, seed: int, overrides: dict | None = None, threads: int | None = None,
-          data_root: str | None = None, init: Path | None = None, dataset_settings: Sequence[str] = ()) -> Path:
+          data_root: str | None = None, init: Path | None = None, dataset_settings: Sequence[str] = (),
+          prune_ratio: float | None = None, teacher: Path | None = None) -> Path:
     """Build the dataset if missing, train (or resume) and return the path of best.pt. With ``init`` a new run
-    fine-tunes from those weights (see :data:`FINETUNE`); an unfinished run in ``run_dir`` is resumed as usual."""
+    fine-tunes from those weights (see :data:`FINETUNE`), pruned first by ``prune_ratio`` if given and distilled
+    from ``teacher`` if given (Ultralytics' ``distill_model``); an unfinished run in ``run_dir`` is resumed as
+    usual."""
     p = PRESETS[preset]
     run_dir.mkdir(parents=True, exist_ok=True)
     setup_offline(run_dir)
@@ -205,18 +248,25 @@ def train(preset: str, run_dir: Path, seed: int, overrides: dict | None = None, 
         # again from the resume, so pass the remaining budget with --time.
         allowed = {k: v for k, v in (overrides or {}).items() if k in ("time", "batch", "workers")}
         print(f"resuming from {last} {allowed}", flush=True)
-        YOLO(str(last)).train(resume=True, **allowed)
+        YOLO(str(last)).train(resume=True, trainer=_trainer(), **allowed)
         return wdir / "best.pt"
     if init is not None:
         args = finetune_args(preset, overrides)
         rec = init_record(Path(init), seed, args.get("time"), preset, args)
         if Path(init).suffix == ".onnx":
             init = _checkpoint_from_export(Path(init), run_dir, p, rec)
+        if prune_ratio is not None:
+            init = _pruned_checkpoint(Path(init), prune_ratio, run_dir, p, rec)
+        if teacher is not None:
+            rec["teacher"] = {"weights": str(Path(teacher).resolve()), "sha256": _sha256(Path(teacher))}
+            if Path(teacher).suffix == ".onnx":
+                teacher = _checkpoint_from_export(Path(teacher), run_dir, p, rec, role="teacher")
+            args["distill_model"] = str(Path(teacher).resolve())
         (run_dir / "init.json").write_text(json.dumps(rec, indent=2, default=str))
         print(f"fine-tuning from {init} {FINETUNE}", flush=True)
         model = YOLO(str(Path(init).resolve()))
         model.train(data=str(ds_dir / "data.yaml"), project=str(run_dir), name="train", exist_ok=True, seed=seed,
-                    deterministic=True, pretrained=True, verbose=True, **args)
+                    deterministic=True, pretrained=True, verbose=True, trainer=_trainer(), **args)
         return wdir / "best.pt"
     args = dict(p["train"])
     args.update(overrides or {})
@@ -376,6 +426,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="fine-tune from these weights as a new run in --run-dir (lower lr0, short warm-up): a .pt "
                          "checkpoint, or an Ultralytics ONNX export such as the shipped model (its checkpoint is "
                          "rebuilt first); an unfinished run there is resumed instead")
+    ap.add_argument("--prune", type=float, default=None, metavar="RATIO",
+                    help="with --init: prune this share of the channels of each prunable layer (torch-pruning, "
+                         "channel counts rounded to 16) before fine-tuning; see tls_assist/training/prune.py")
+    ap.add_argument("--distill", type=Path, default=None, metavar="TEACHER",
+                    help="with --init: distil from this teacher while fine-tuning (Ultralytics' distill_model: the "
+                         "student's neck features and head outputs pulled toward the teacher's), a .pt or an "
+                         "Ultralytics ONNX export such as the shipped model; e.g. a pruned network from the full one")
     ap.add_argument("--dataset-set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a field of the preset's dataset (DatasetConfig), e.g. downscale_p=0.3; repeatable")
     ap.add_argument("--reuse-dataset", type=Path, default=None, metavar="DIR",
@@ -390,6 +447,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         a.preset = "cpu"
     if a.init is not None and not a.init.is_file():
         ap.error(f"--init: no such weights file: {a.init}")
+    if a.distill is not None and (a.init is None or not a.distill.is_file()):
+        ap.error(f"--distill needs --init (the student) and an existing teacher weights file, got {a.distill}")
+    if a.prune is not None and (a.init is None or not 0.0 < a.prune < 1.0):
+        ap.error("--prune needs --init (the weights to prune) and a ratio between 0 and 1, e.g. --prune 0.5")
     try:
         dataset_config(a.seed, PRESETS[a.preset]["dataset"], a.dataset_set)
     except ValueError as e:
@@ -402,6 +463,10 @@ def command_line(a: argparse.Namespace) -> str:
     parts = [f"tls-assist train --preset {a.preset} --seed {a.seed}"]
     if a.init is not None:
         parts.append(f"--init {a.init}")
+    if a.prune is not None:
+        parts.append(f"--prune {a.prune:g}")
+    if a.distill is not None:
+        parts.append(f"--distill {a.distill}")
     parts.extend(f"--dataset-set {item}" for item in a.dataset_set)
     if a.reuse_dataset is not None:
         parts.append(f"--reuse-dataset {a.reuse_dataset}")
@@ -424,7 +489,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.time()
     best = run_dir / "train" / "weights" / "best.pt"
     if not a.skip_train:
-        best = train(a.preset, run_dir, a.seed, overrides, a.threads, a.data_root, a.init, a.dataset_set)
+        best = train(a.preset, run_dir, a.seed, overrides, a.threads, a.data_root, a.init, a.dataset_set,
+                     a.prune, a.distill)
     train_s = time.time() - t0
     onnx_path = export_onnx(best, a.out, p["eval_imgsz"], p["threads"])
     size_mb = onnx_path.stat().st_size / 1e6
