@@ -208,12 +208,22 @@ def test_rare_state_centre_puts_more_yellow_heads_in_the_tiles(tmp_path):
 
 
 @needs_data
-def test_scaled_variant_halves_the_frames_and_keeps_the_labels(small_builds):
+@pytest.mark.parametrize("scale, split", [(0.5, "val_x0.5"), (0.75, "val_x0.75")])
+def test_scaled_variant_resizes_the_frames_and_keeps_the_labels(small_builds, scale, split):
     a = small_builds[0]
-    info = ds.build_scaled_variant(a, 0.5)
-    assert info["split"] == "val_x0.5" and info["images"] == len(list((a / "images" / "val").glob("*.jpg")))
+    info = ds.build_scaled_variant(a, scale)
+    assert info["split"] == split and info["images"] == len(list((a / "images" / "val").glob("*.jpg")))
     for src in sorted((a / "images" / "val").glob("*.jpg")):
-        full, half = cv2.imread(str(src)), cv2.imread(str(a / "images" / "val_x0.5" / src.name))
-        assert half.shape[:2] == (round(full.shape[0] / 2), round(full.shape[1] / 2))
-    assert _read_labels(a, "val_x0.5") == _read_labels(a, "val")
-    assert yaml.safe_load((a / "data_val_x0.5.yaml").read_text())["val"] == "images/val_x0.5"
+        full, small = cv2.imread(str(src)), cv2.imread(str(a / "images" / split / src.name))
+        assert small.shape[:2] == (round(full.shape[0] * scale), round(full.shape[1] * scale))
+    assert _read_labels(a, split) == _read_labels(a, "val")
+    assert yaml.safe_load((a / f"data_{split}.yaml").read_text())["val"] == f"images/{split}"
+
+
+@pytest.mark.parametrize("argv", [["--val-variants", "--val-scales", "0"], ["--val-scales", "-1", "--val-variants"],
+                                  ["--val-variants", "--val-scales", "5"]])
+def test_bad_val_scales_are_a_usage_error(tmp_path, argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        ds.main([str(tmp_path / "ds"), *argv])
+    assert e.value.code == 2 and "--val-scales" in capsys.readouterr().err
+    assert not (tmp_path / "ds").exists()  # refused before anything was built

@@ -367,7 +367,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--val-variants", action="store_true",
                     help="also write the extra held-out sets: signs of one origin (data_val_icon.yaml, "
                          "data_val_gtsrb.yaml) and the frames at half size (data_val_x0.5.yaml)")
+    ap.add_argument("--val-scales", type=float, nargs="+", default=list(VAL_SCALES), metavar="S",
+                    help="with --val-variants: the sizes of the resized held-out sets, data_val_x<S>.yaml "
+                         "(default: 0.5); e.g. 0.75 shows what a detector input of 0.75 of the panorama would see")
     a = ap.parse_args(argv)
+    if any(not 0.0 < s <= 4.0 for s in a.val_scales):
+        ap.error(f"--val-scales: each size must lie in (0, 4], got {a.val_scales}")
     try:
         cfg = dataset_config(a.seed, None, a.set, a.data_root)
     except ValueError as e:
@@ -375,18 +380,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     stats = build_dataset(a.out_dir, cfg)
     print(json.dumps({k: stats[k] for k in ("images", "boxes", "light_states_all_frames")}, indent=2))
     if a.val_variants:
-        build_val_variants(a.out_dir, cfg)
+        build_val_variants(a.out_dir, cfg, scales=a.val_scales)
     return 0
 
 
-def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: bool = False) -> None:
-    """The extra held-out sets :func:`build_val_variant` (per sign origin) and :func:`build_scaled_variant`."""
+#: Sizes of the resized held-out sets :func:`build_val_variants` writes by default.
+VAL_SCALES = (0.5,)
+
+
+def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: bool = False,
+                       scales: Sequence[float] = VAL_SCALES) -> None:
+    """The extra held-out sets :func:`build_val_variant` (per sign origin) and :func:`build_scaled_variant` (one
+    per size in ``scales``)."""
     ds_dir = Path(ds_dir)
     for origin in ("gtsrb", "icon"):
         if not (only_missing and (ds_dir / f"data_val_{origin}.yaml").exists()):
             build_val_variant(ds_dir, origin, cfg)
-    if not (only_missing and (ds_dir / "data_val_x0.5.yaml").exists()):
-        build_scaled_variant(ds_dir, 0.5)
+    for scale in scales:
+        if not (only_missing and (ds_dir / f"data_val_x{scale:g}.yaml").exists()):
+            build_scaled_variant(ds_dir, scale)
 
 
 def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None = None) -> dict:
