@@ -85,3 +85,17 @@ def test_trainer_trains_a_pruned_module_as_it_is(shipped):
     pr.prune(model, 0.5)
     trainer = _trainer().__new__(_trainer())  # get_model needs no trainer state for a pruned module
     assert trainer.get_model(weights=model.half()) is model and next(model.parameters()).dtype == torch.float32
+
+
+def test_pruned_checkpoint_loads_back_as_the_pruned_network(shipped, tmp_path):
+    from ultralytics.nn.tasks import load_checkpoint
+
+    from tls_assist.training.train import PRESETS, _pruned_checkpoint
+
+    init = onnx_weights.save_checkpoint(_fresh(shipped), tmp_path / "init.pt", 320, "yolo11n.yaml")
+    rec: dict = {}
+    out = _pruned_checkpoint(init, 0.5, tmp_path, PRESETS["cpu"], rec)
+    model, ckpt = load_checkpoint(str(out))
+    assert out == tmp_path / "pruned_init.pt" and ckpt["pruned_from"] == str(init)
+    assert pr.is_pruned(model) and rec["pruned"]["ratio"] == 0.5
+    assert round(sum(p.numel() for p in model.parameters()) / 1e6, 3) == rec["pruned"]["params_m"][1]

@@ -141,22 +141,28 @@ def calibrate_batchnorm(model, images: Iterable[Path], size: int = 320, batch: i
     return len(paths)
 
 
+def save_checkpoint(model, out_pt: Path, imgsz: int, model_yaml: str, **provenance: str) -> Path:
+    """Write ``model`` as an Ultralytics checkpoint of a finished run (no optimizer), which ``YOLO(out_pt)`` and
+    ``tls-assist train --init`` accept; ``provenance`` (e.g. ``converted_from``) is stored beside it."""
+    import torch
+    import ultralytics
+
+    model.args = {"imgsz": imgsz, "task": "detect", "model": model_yaml}
+    ckpt = {"date": datetime.datetime.now().isoformat(), "version": ultralytics.__version__,
+            "model": model.half(), "ema": None, "updates": None, "optimizer": None, "epoch": -1,
+            "best_fitness": None, "train_args": dict(model.args), **provenance}
+    out_pt = Path(out_pt)
+    out_pt.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(ckpt, out_pt)
+    return out_pt
+
+
 def checkpoint_from_onnx(onnx_path: Path, out_pt: Path, calibration_images: Sequence[Path],
                          model_yaml: str = "yolo11n.yaml", imgsz: int = 320) -> dict[str, Any]:
     """Write ``out_pt``, an Ultralytics checkpoint (no optimizer: a finished run) that ``YOLO(out_pt)`` and
     ``tls-assist train --init`` accept; returns what was done (for the run's ``init.json``)."""
-    import torch
-    import ultralytics
-
     model = unfused_model(Path(onnx_path), model_yaml)
     n = calibrate_batchnorm(model, calibration_images, imgsz)
-    model.args = {"imgsz": imgsz, "task": "detect", "model": model_yaml}
-    ckpt = {"date": datetime.datetime.now().isoformat(), "version": ultralytics.__version__,
-            "model": model.half(), "ema": None, "updates": None, "optimizer": None, "epoch": -1,
-            "best_fitness": None, "train_args": dict(model.args),
-            "converted_from": str(onnx_path)}
-    out_pt = Path(out_pt)
-    out_pt.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(ckpt, out_pt)
+    save_checkpoint(model, out_pt, imgsz, model_yaml, converted_from=str(onnx_path))
     return {"from_onnx": str(Path(onnx_path).resolve()), "model_yaml": model_yaml,
             "batchnorm_calibration_images": n, "checkpoint": str(out_pt)}

@@ -126,19 +126,15 @@ def _trainer():
 def _pruned_checkpoint(init: Path, ratio: float, run_dir: Path, preset: dict, rec: dict) -> Path:
     """``--prune``: the init weights pruned (``prune.py``), saved as ``<run-dir>/pruned_init.pt``; what was pruned
     goes into the run's init record."""
-    import torch
-    import ultralytics
     from ultralytics.nn.tasks import load_checkpoint
 
+    from tls_assist.training.onnx_weights import save_checkpoint
     from tls_assist.training.prune import prune
 
     model, _ = load_checkpoint(str(init))
     rec["pruned"] = prune(model, ratio, preset["train"]["imgsz"])
-    model.args = {"imgsz": preset["train"]["imgsz"], "task": "detect", "model": preset["model"]}
-    out = run_dir / "pruned_init.pt"
-    torch.save({"version": ultralytics.__version__, "model": model.half(), "ema": None, "updates": None,
-                "optimizer": None, "epoch": -1, "best_fitness": None, "train_args": dict(model.args),
-                "pruned_from": str(init)}, out)
+    out = save_checkpoint(model, run_dir / "pruned_init.pt", preset["train"]["imgsz"], preset["model"],
+                          pruned_from=str(init))
     print(f"pruned {init} by {ratio:g}: GMACs {rec['pruned']['gmacs']}, M params {rec['pruned']['params_m']} -> "
           f"{out}", flush=True)
     return out
