@@ -14,6 +14,7 @@ import numpy as np
 
 from tls_assist.config import PipelineConfig, load_config
 from tls_assist.detection import CropClassifier, Detector, OnnxDetector, detection_stage
+from tls_assist.detection.base import detect_explained
 from tls_assist.detection.crop_classifier import proposal_thresholds
 from tls_assist.errors import InputError, TlsAssistError
 from tls_assist.lights import StateValidator, predict_relevant_state
@@ -152,12 +153,8 @@ class Pipeline:
         fused = len({id(d) for d in self.detectors.values()}) == 1  # one model for lights and signs
         for family, detector in self.detectors.items():
             if id(detector) not in seen:
-                explain = getattr(detector, "detect_explained", None)
-                if explain is not None:
-                    seen[id(detector)], changed = explain(image)
-                    notes += changed
-                else:
-                    seen[id(detector)] = detector.detect(image)
+                seen[id(detector)], changed = detect_explained(detector, image)
+                notes += changed
                 clock.lap("detection" if fused else f"{family}_detection")
         return [d for found in seen.values() for d in found], notes
 

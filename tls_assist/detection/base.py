@@ -17,3 +17,13 @@ class Detector(Protocol):
     def detect(self, image: np.ndarray) -> list[Detection]:
         """Detections in pixel coordinates of ``image`` (H x W x 3 uint8 RGB), most confident first."""
         ...
+
+
+def detect_explained(detector: Detector, image: np.ndarray) -> tuple[list[Detection], list[str]]:
+    """A detector's detections and its notes on what its later layers changed (the second look, the crop
+    classifiers); a detector without ``detect_explained`` explains nothing."""
+    explain = getattr(detector, "detect_explained", None)
+    if explain is None:
+        return detector.detect(image), []
+    found, notes = explain(image)
+    return found, list(notes)

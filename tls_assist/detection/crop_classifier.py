@@ -18,6 +18,7 @@ from typing import Mapping, Sequence
 import cv2
 import numpy as np
 
+from tls_assist.detection.base import detect_explained
 from tls_assist.errors import ModelError
 from tls_assist.types import ALL_CLASSES, Detection, iou
 
@@ -102,9 +103,7 @@ class TwoStageDetector:
     def detect_explained(self, image: np.ndarray) -> tuple[list[Detection], list[str]]:
         """The detections and what the second stage changed among those the detector alone would have reported
         (relabelled, or dropped as background), for the frame's reasons."""
-        explain = getattr(self.inner, "detect_explained", None)
-        found, notes = explain(image) if explain is not None else (self.inner.detect(image), [])
-        notes = list(notes)
+        found, notes = detect_explained(self.inner, image)
         for classifier in self.classifiers:
             found = self._refine(image, found, classifier, notes)
         return [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)], notes

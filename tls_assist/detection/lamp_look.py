@@ -89,6 +89,11 @@ class LampLookDetector:
     def detect(self, image: np.ndarray) -> list[Detection]:
         return self.detect_explained(image)[0]
 
+    def _covers(self, d: Detection) -> bool:
+        """Whether a first-pass detection is sure enough to cover the lamps under it (and, for a light, to stand
+        against a window's light)."""
+        return d.conf >= self._cover.get(d.cls, np.inf)
+
     def windows(self, image: np.ndarray, found: Sequence[Detection]) -> list[tuple[int, int]]:
         """Top-left corners of the windows to look at: one per uncovered lamp, largest lamps first, none whose
         lamp sits in the central half of an earlier window."""
@@ -96,7 +101,7 @@ class LampLookDetector:
         size = self.window
         if self.max_windows <= 0 or h < size or w < size:
             return []
-        covers = [_grown(d.box) for d in found if d.conf >= self._cover.get(d.cls, np.inf)]
+        covers = [_grown(d.box) for d in found if self._covers(d)]
         corners: list[tuple[int, int]] = []
         for cx, cy, _ in lamp_spots(image, rows=self.rows):
             if any(_inside(cx, cy, b) for b in covers):
@@ -119,8 +124,8 @@ class LampLookDetector:
         # confidences compare, so `tls-assist eval`, which runs the detector lower for AP, keeps exactly what
         # the pipeline keeps at the operating thresholds.
         lights = [d for d in found if d.cls in LIGHT_STATES]
-        known = [d for d in lights if d.conf >= self._cover.get(d.cls, np.inf)]
-        weak = [d for d in lights if d.conf < self._cover.get(d.cls, np.inf)]
+        known = [d for d in lights if self._covers(d)]
+        weak = [d for d in lights if not self._covers(d)]
         seen = sorted((d for d in self.inner.detect_windows(image, corners, self.window, INPUT_SIDE)
                        if d.cls in LIGHT_STATES), key=lambda d: -d.conf)
         added: list[Detection] = []
@@ -131,5 +136,5 @@ class LampLookDetector:
         replaced = {id(w) for w in weak if any(a.conf > w.conf and iou(a.box, w.box) > SAME_HEAD_IOU for a in added)}
         kept = [d for d in found if id(d) not in replaced]
         notes = [f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} found by a second look at a lit lamp" for d in added
-                 if d.conf >= self._cover.get(d.cls, np.inf)]
+                 if self._covers(d)]
         return sorted(kept + added, key=lambda d: -d.conf), notes
