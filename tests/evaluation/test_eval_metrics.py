@@ -234,3 +234,15 @@ def test_target_rounding(value, op, target, passed, margin):
 
     t = _target("k", "k", value, target, op, 1)
     assert t["pass"] is passed and (margin is None and t["margin"] is None or t["margin"] == pytest.approx(margin))
+
+
+def test_lights_of_each_origin_are_scored_apart_in_any_state():
+    carla, real_big, real_small = box_of_height(0, 30), box_of_height(100, 40), box_of_height(200, 12)
+    im = ImageData.make([carla, real_big, real_small], [C["red"], C["green"], C["yellow"]],
+                        [carla, real_big], [0.9, 0.9], [C["red"], C["red"]],  # the real green read as red
+                        gt_origin=["carla", "tl_real", "tl_real"])
+    by_origin = report([im])["by_origin"]
+    assert by_origin["carla"]["light"]["recall"] == 1.0
+    assert by_origin["tl_real"]["light"]["recall"] == 0.5  # found in any state; the 12 px head missed
+    assert by_origin["tl_real"]["light >= 15 px"]["recall"] == 1.0 and by_origin["tl_real"]["light >= 15 px"]["gt"] == 1
+    assert by_origin["tl_real"]["green"]["recall"] == 0.0  # per state, the misread head is a miss

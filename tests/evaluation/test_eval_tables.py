@@ -37,3 +37,17 @@ def test_render_has_every_table_and_one_row_per_model():
 
 def test_failed_target_reads_fail():
     assert "| FAIL | -40.000 |" in render(results(latency_ms=100.0))
+
+
+def test_origins_get_their_own_table():
+    boxes = [(0, 0, 8, 20), (50, 50, 80, 90)]
+    im = ImageData.make(boxes, [RED, RED], boxes[:1], [0.9], [RED], gt_origin=["carla", "tl_real"])
+    model = {"model": "m.onnx", "name": "YOLO11n", "info": {"params": 1, "file_mb": 1.0}, "class_notes": [],
+             "metrics": json_ready(evaluate([im], ALL_CLASSES, {c: 0.25 for c in ALL_CLASSES})),
+             "latency": {"rows": [], "notes": []}, "targets": []}
+    text = render(_clean({"dataset": {"root": "/d", "split": "val", "images": 1, "boxes": 2, "notes": []},
+                          "settings": {"imgsz": 640, "nms_iou": 0.5, "ap_method": "coco"}, "models": [model]}))
+    assert "#### By origin of the ground truth" in text
+    assert "| carla | light (any state) | 1 | 1 | 0 | 1.000 | 1.000 | 1.000 |" in text
+    assert "| tl_real | light (any state) >= 15 px | 1 | 0 | 0 | - | 0.000 | 0.000 |" in text
+    assert "By origin" not in render(results())  # no origins recorded, no table

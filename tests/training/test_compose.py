@@ -1,4 +1,4 @@
-"""Sign composites: sources, track split, placement and pasting."""
+"""Composites: sign and real-light sources, track split, placement and pasting."""
 
 from __future__ import annotations
 
@@ -14,6 +14,9 @@ DATA = Path(default_data_root())
 ICONS = DATA / "icons"
 GTSRB = DATA / "gtsrb_crops"
 needs_icons = pytest.mark.skipif(not ICONS.is_dir(), reason=f"icon pack not present at {ICONS}")
+TL_CROPS = DATA / "tl_crops"
+needs_tl_crops = pytest.mark.skipif(not (TL_CROPS / "manifest.csv").exists(),
+                                    reason=f"tl_crops pack not present at {TL_CROPS}")
 needs_gtsrb = pytest.mark.skipif(not (GTSRB / "labels.csv").exists(), reason=f"GTSRB pack not present at {GTSRB}")
 
 
@@ -127,3 +130,41 @@ def test_compose_frame_is_deterministic_and_avoids_objects():
         x1, y1, x2, y2 = p.box
         assert 0 <= x1 < x2 <= 640 and 0 <= y1 < y2 <= 380
         assert not (x1 < 520 and 500 < x2 and y1 < 140 and 100 < y2)
+
+
+@needs_tl_crops
+@pytest.mark.parametrize("split, counts", [("train", {"red": 723, "green": 429, "yellow": 35}),
+                                           ("test", {"red": 181, "green": 107, "yellow": 9})])
+def test_real_lights_follow_the_package_split(split, counts):
+    heads = compose.load_real_lights(TL_CROPS, split)
+    assert {c: sum(h.cls == c for h in heads) for c in counts} == counts
+    for head in heads[::50]:
+        assert head.origin == "tl_real"
+        assert head.roi == (0, 0, head.patch.shape[1], head.patch.shape[0])  # tightly cropped: the whole crop
+        assert head.patch[..., 3].min() == 255
+
+
+def test_real_lights_need_their_manifest(tmp_path):
+    with pytest.raises(FileNotFoundError, match="tl_crops"):
+        compose.load_real_lights(tmp_path, "train")
+
+
+@pytest.mark.parametrize("head_h", [10.0, 25.0, 60.0, 90.0])
+def test_light_heads_hang_above_the_horizon_inside_the_frame(head_h):
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        x, y = compose.sample_light_place(rng, 640, 380, head_h)
+        assert 0 <= x <= 640
+        assert y - head_h / 2 >= 0  # the whole head is in the frame
+        assert y <= 190 - head_h + 1e-6 or y == head_h / 2 + 1  # centre at least one head above the horizon
+
+
+def test_compose_frame_pastes_lights_above_the_road():
+    frame = np.full((380, 640, 3), 120, np.uint8)
+    heads = [square_source("red", 40, "tl_real"), square_source("green", 40, "tl_real")]
+    _, placed = compose.compose_frame(frame, heads, np.random.default_rng(0), 3, lights=True)
+    assert placed and {p.cls for p in placed} <= {"red", "green"}
+    for p in placed:
+        assert p.origin == "tl_real"
+        assert compose.LIGHT_MIN_H - 1 <= p.box[3] - p.box[1] <= compose.LIGHT_MAX_H * 1.2
+        assert p.box[3] <= 190 + 2  # the head's bottom edge above the horizon

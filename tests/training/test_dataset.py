@@ -164,8 +164,42 @@ def test_val_variant_uses_one_sign_origin(small_builds, origin, has_speed_90):
     assert yaml.safe_load((a / f"data_val_{origin}.yaml").read_text())["val"] == f"images/val_{origin}"
 
 
+@needs_data
+def test_real_light_variant_holds_the_test_split_heads_with_their_origins(small_builds):
+    a, _, _, _ = small_builds
+    out = ds.build_val_variant(a, "tl_real", ds.DatasetConfig(seed=5))
+    assert out["images"] == 184
+    assert sum(out["boxes"][s] for s in ("stop", "yield", "speed_30", "speed_60", "speed_90")) == 0  # lights only
+    pasted = 0
+    for label in sorted((a / "labels" / "val_tl_real").glob("*.txt")):
+        lines = label.read_text().splitlines()
+        origins = (a / "origins" / "val_tl_real" / label.name).read_text().split()
+        assert len(origins) == len(lines) and set(origins) <= {"carla", "tl_real"}
+        pasted += origins.count("tl_real")
+        assert all(ALL_CLASSES[int(line.split()[0])] in ("red", "yellow", "green") for line in lines)
+    assert pasted >= 184  # one to three heads per frame
+
+
+@needs_data
+def test_real_lights_join_the_training_tiles_only_when_asked(tmp_path):
+    base = dict(seed=5, negative_tiles=0, variants_per_frame=1)
+    without = ds.build_dataset(tmp_path / "a", ds.DatasetConfig(**base), limit_frames=12)
+    with_heads = ds.build_dataset(tmp_path / "b", ds.DatasetConfig(**base, real_lights_per_frame=(2,)),
+                                  limit_frames=12)
+    assert "tl_real" not in without["sign_origins"]["train"]
+    assert with_heads["sign_origins"]["train"]["tl_real"] >= 12
+    lights = lambda st: sum(st["boxes"]["train"][s] for s in ("red", "yellow", "green"))  # noqa: E731
+    assert lights(with_heads) > lights(without)
+    # the heads come from a generator of their own: the first frame's signs are pasted as before
+    first = sorted((tmp_path / "a" / "labels" / "train").glob("Town01*_v0_t0.txt"))[0].name
+    signs = lambda root: [line for line in (root / "labels" / "train" / first).read_text().splitlines()  # noqa: E731
+                          if int(line.split()[0]) >= 4]
+    assert signs(tmp_path / "a") == signs(tmp_path / "b")
+
+
 @pytest.mark.parametrize("settings, expected", [
     ([], {}),
+    (["real_lights_per_frame=[0, 1, 2]"], {"real_lights_per_frame": (0, 1, 2)}),
     (["downscale_p=0.3", "variants_per_frame=3"], {"downscale_p": 0.3, "variants_per_frame": 3}),
     (["upscale_range=[1.2, 1.8]", "rare_state_centre=true"], {"upscale_range": (1.2, 1.8), "rare_state_centre": True}),
 ])

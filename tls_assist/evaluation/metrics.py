@@ -49,6 +49,7 @@ SIZE_BUCKETS: tuple[tuple[str, float, float], ...] = (
     (">=25", 25.0, math.inf),
 )
 LIGHT = "light"
+LIGHT_GE15 = "light >= 15 px"
 MISSED = "missed"
 NO_GT = "(none)"
 GROUPS: dict[str, tuple[str, ...]] = {"lights": LIGHT_STATES, "signs": SIGN_CLASSES}
@@ -386,6 +387,9 @@ def evaluate(images: Sequence[ImageData], class_names: Sequence[str], conf_thr: 
     for origin in origins:
         by_origin[origin] = {name: origin_counts(m, c, origin, min_height=0.0) for c, name in enumerate(names)
                              if ((m.gt_cls == c) & (m.gt_origin == origin)).any()}
+        if light_view is not None and (lm.gt_origin == origin).any():  # real heads against CARLA's, say
+            by_origin[origin][LIGHT] = origin_counts(lm, 0, origin, min_height=0.0)
+            by_origin[origin][LIGHT_GE15] = origin_counts(lm, 0, origin, min_height=15.0)
 
     return {
         "definitions": {"iou_thresholds": IOU_THRESHOLDS.tolist(), "ap_method": ap_method,

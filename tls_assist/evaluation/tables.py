@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from tls_assist.evaluation.metrics import LIGHT, SIZE_BUCKETS
+from tls_assist.evaluation.metrics import LIGHT, LIGHT_GE15, SIZE_BUCKETS
 from tls_assist.types import LIGHT_STATES, SIGN_CLASSES
 
 
@@ -107,6 +107,17 @@ def confusion_table(model: Mapping[str, Any]) -> str:
             f"({conf['correct']}/{conf['matched']}); by GT height: {acc}")
 
 
+def origin_table(model: Mapping[str, Any]) -> str:
+    """P / R / F1 per origin of the ground truth (CARLA's own objects, pasted icons, GTSRB crops, real heads)."""
+    rows = []
+    for origin, per in model["metrics"].get("by_origin", {}).items():
+        for view, r in per.items():
+            label = f"{LIGHT} (any state)" if view == LIGHT else (f"{LIGHT} (any state) >= 15 px"
+                                                                   if view == LIGHT_GE15 else view)
+            rows.append([origin, label, r["gt"], r["tp"], r["fp"], r["precision"], r["recall"], r["f1"]])
+    return table(["origin", "class", "GT", "TP", "FP", "P", "R", "F1"], rows)
+
+
 def targets_table(model: Mapping[str, Any]) -> str:
     rows = []
     for t in model["targets"]:
@@ -147,8 +158,11 @@ def render(results: Mapping[str, Any]) -> str:
                   "#### By object height (px of the evaluated image): recall by GT height, precision by "
                   "prediction height, value (count)", bucket_table(m),
                   "#### Light state confusion (class-agnostic matches, IoU 0.5, operating point)",
-                  confusion_table(m),
-                  "#### Latency (the detection stage: letterbox, inference, decode + NMS, second look, classifiers)",
+                  confusion_table(m)]
+        if m["metrics"].get("by_origin"):
+            parts += ["#### By origin of the ground truth (false alarms on background count for every origin)",
+                      origin_table(m)]
+        parts += ["#### Latency (the detection stage: letterbox, inference, decode + NMS, second look, classifiers)",
                   latency_table(m),
                   "#### Targets", targets_table(m)]
         if m.get("contact_sheets"):

@@ -1,4 +1,5 @@
-"""Sign composites: paste sign icons and real GTSRB crops onto CARLA frames at plausible roadside places.
+"""Composites: paste sign icons, real GTSRB sign crops and real traffic-light heads onto CARLA frames at
+plausible places (signs at the roadside, lights above the road).
 
 Sources (see ``shared/data``):
 
@@ -7,6 +8,9 @@ Sources (see ``shared/data``):
 * ``gtsrb_crops/<class>/*.png`` with ``labels.csv``: real photos of stop, yield, speed_30, speed_60. The crop has
   a ~10 % background border; the label is the sign ROI from ``labels.csv``, never the crop border. The crop is
   pasted as a photo patch with feathered edges (its background border blends into the frame).
+* ``tl_crops/<state>/*.jpg`` with ``manifest.csv``: real photos of red, yellow and green heads, tightly cropped,
+  so the label is the whole crop. CARLA renders one style of head; these teach the detector what heads in
+  photographs look like (the light classifier learns from the same package split).
 
 Everything is deterministic from the ``numpy.random.Generator`` passed in. Pure numpy / OpenCV.
 """
@@ -43,7 +47,7 @@ class SignSource:
     cls: str
     patch: np.ndarray  # uint8 HxWx4 (alpha 255 = opaque)
     roi: tuple[int, int, int, int]
-    origin: str  # "icon" or "gtsrb"
+    origin: str  # "icon", "gtsrb" or "tl_real"
     track: str = ""
 
 
@@ -111,6 +115,33 @@ def _feather_alpha(h: int, w: int, roi: Sequence[int]) -> np.ndarray:
     return (a * 255).astype(np.uint8)
 
 
+#: Head heights in pixels of the 640x380 frame for pasted real lights (the CARLA training towns' lights run
+#: from 8 px to over 100 px; the crops are 33-214 px tall, so upscaling beyond ~90 px would only blur them).
+LIGHT_MIN_H = 10
+LIGHT_MAX_H = 90
+REAL_LIGHT_STATES: tuple[str, ...] = ("red", "yellow", "green")
+
+
+def load_real_lights(tl_dir: str | Path, split: str) -> list[SignSource]:
+    """The ``tl_crops`` heads of one package split ("train" or "test") as opaque BGRA patches whose ROI is the
+    whole crop."""
+    manifest = Path(tl_dir) / "manifest.csv"
+    if not manifest.is_file():
+        raise FileNotFoundError(f"{manifest} missing: the tl_crops pack is needed for real-light composites")
+    out = []
+    with open(manifest, newline="") as fh:
+        for r in csv.DictReader(fh):
+            if r["package_split"] != split or r["cls"] not in REAL_LIGHT_STATES:
+                continue
+            im = cv2.imread(str(Path(tl_dir) / r["file"]), cv2.IMREAD_COLOR)
+            if im is None:
+                continue
+            h, w = im.shape[:2]
+            out.append(SignSource(r["cls"], np.dstack([im, np.full((h, w), 255, np.uint8)]), (0, 0, w, h),
+                                  "tl_real", Path(r["file"]).stem))
+    return out
+
+
 @dataclass(frozen=True)
 class Placed:
     cls: str
@@ -137,6 +168,17 @@ def sample_place(rng: np.random.Generator, frame_w: int, frame_h: int, sign_h: f
     y_bottom = horizon + rng.uniform(-0.04, 0.06) * frame_h + sign_h * 0.4 - lift
     y = y_bottom - sign_h / 2
     return float(x), float(y)
+
+
+def sample_light_place(rng: np.random.Generator, frame_w: int, frame_h: int, head_h: float,
+                       horizon: float | None = None) -> tuple[float, float]:
+    """Centre (x, y) of a traffic-light head: anywhere across the frame, above the horizon by 1-4 head heights
+    (a head hangs 2-5 m above the camera, so its height in the image above the horizon scales with its size),
+    kept inside the frame."""
+    horizon = frame_h * 0.5 if horizon is None else horizon
+    x = rng.uniform(0.03, 0.97) * frame_w
+    y = horizon - head_h * rng.uniform(1.0, 4.0)
+    return float(x), float(max(y, head_h / 2 + 1))
 
 
 def _jitter_patch(src: SignSource, target_h: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -170,7 +212,7 @@ def _jitter_patch(src: SignSource, target_h: float, rng: np.random.Generator) ->
     roi_pts = np.array([[x1, y1], [x2, y1], [x2, y2], [x1, y2]], np.float32) @ M[:, :2].T + M[:, 2]
     bgr = warped[..., :3].astype(np.float32)
     # Brightness / contrast / per-channel colour jitter.
-    if src.origin == "gtsrb":  # real photos are often dark already: mostly brighten, stretch contrast
+    if src.origin in ("gtsrb", "tl_real"):  # real photos are often dark already: mostly brighten, stretch contrast
         bgr = (bgr - bgr.mean()) * rng.uniform(1.0, 1.5) + bgr.mean() + rng.uniform(-10, 45)
     else:
         bgr = (bgr - 128) * rng.uniform(0.7, 1.2) + 128 + rng.uniform(-40, 30)
@@ -242,9 +284,10 @@ def _overlaps(box: Sequence[float], others: Sequence[Sequence[float]], margin: f
 
 
 def compose_frame(frame_bgr: np.ndarray, sources: Sequence[SignSource], rng: np.random.Generator, n_signs: int,
-                  avoid: Sequence[Sequence[float]] = (), icon_p: float = 0.4) -> tuple[np.ndarray, list[Placed]]:
-    """Paste ``n_signs`` signs into a copy of the frame, avoiding the ``avoid`` boxes (existing objects).
-    ``icon_p`` is the share of icon sources where both kinds exist for a class."""
+                  avoid: Sequence[Sequence[float]] = (), icon_p: float = 0.4, lights: bool = False
+                  ) -> tuple[np.ndarray, list[Placed]]:
+    """Paste ``n_signs`` signs (``lights``: traffic-light heads) into a copy of the frame, avoiding the ``avoid``
+    boxes (existing objects). ``icon_p`` is the share of icon sources where both kinds exist for a class."""
     out = frame_bgr.copy()
     H, W = out.shape[:2]
     by_cls: dict[str, dict[str, list[SignSource]]] = {}
@@ -263,8 +306,12 @@ def compose_frame(frame_bgr: np.ndarray, sources: Sequence[SignSource], rng: np.
                 kind = next(iter(kinds))
             pool = kinds[kind]
             src = pool[int(rng.integers(len(pool)))]
-            h = sample_height(rng)
-            cx, cy = sample_place(rng, W, H, h)
+            if lights:
+                h = sample_height(rng, LIGHT_MIN_H, LIGHT_MAX_H)
+                cx, cy = sample_light_place(rng, W, H, h)
+            else:
+                h = sample_height(rng)
+                cx, cy = sample_place(rng, W, H, h)
             est_w = h * (src.roi[2] - src.roi[0]) / (src.roi[3] - src.roi[1])
             est = (cx - est_w / 2 - 2, cy - h / 2 - 2, cx + est_w / 2 + 2, cy + h / 2 + 2 + 2 * h)
             if _overlaps(est, taken):

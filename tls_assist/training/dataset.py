@@ -17,6 +17,10 @@ Rules
   readable lit lamp are *masked out* of the image (neither positive nor negative). CARLA's own generic
   ``traffic_sign`` boxes carry no type, so they are masked as well. Vehicles etc. stay as background.
 * Frames without lights or signs are kept as negatives.
+* Optionally (``real_lights_per_frame``) real traffic-light heads (``tl_crops``, the package's train split) are
+  pasted above the road of training composites; the package's test split goes into the held-out
+  ``data_val_tl_real.yaml`` only. Their draws come from a generator of their own, so a build without them
+  draws exactly as before (with them, the tiles may centre on a pasted head, and later draws move).
 
 Everything is seeded; the same seed and inputs give byte-identical label files. Pure numpy / OpenCV / yaml.
 """
@@ -42,6 +46,8 @@ CLASS_ID = {c: i for i, c in enumerate(ALL_CLASSES)}
 CARLA_TRAFFIC_LIGHT = 3
 CARLA_TRAFFIC_SIGN = 4
 VAL_TOWNS = ("Town02",)
+#: Offset of the seed of the real-light generator (its own, so that the other draws do not move).
+REAL_LIGHT_SEED_OFFSET = 2000
 
 
 DEVELOPER_DATA = Path("/work/shared/data")  # where the developer machines keep the data packs
@@ -77,6 +83,8 @@ class DatasetConfig:
     rare_state_centre: bool = False
     val_tiles_per_frame: int = 1
     signs_per_frame: tuple = (0, 1, 1, 2, 2, 3)  # drawn uniformly
+    # real traffic-light heads pasted per training composite, drawn uniformly; () = none (CARLA heads only)
+    real_lights_per_frame: tuple = ()
     gtsrb_val_fraction: float = 0.2
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
@@ -251,6 +259,9 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
         "val": icons + compose.load_gtsrb(root / "gtsrb_crops", tracks["val"]),
     }
 
+    real_lights = compose.load_real_lights(root / "tl_crops", "train") if cfg.real_lights_per_frame else []
+    light_rng = np.random.default_rng(cfg.seed + REAL_LIGHT_SEED_OFFSET)
+
     stems = list_carla(root)
     if limit_frames:
         stems = stems[:limit_frames] + [s for s in stems if s.startswith(VAL_TOWNS)][: max(1, limit_frames // 4)]
@@ -306,6 +317,11 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
         for v in range(n_var):
             n = int(rng.choice(cfg.signs_per_frame))
             img, placed = compose.compose_frame(fr.image, sources["train"], rng, n, avoid)
+            if real_lights:
+                n_lights = int(light_rng.choice(cfg.real_lights_per_frame))
+                img, heads = compose.compose_frame(img, real_lights, light_rng, n_lights,
+                                                   avoid + [p.box for p in placed], lights=True)
+                placed = placed + heads
             boxes = fr.boxes + [(p.cls, p.box) for p in placed]
             for p in placed:
                 origin_counts["train"][p.origin] += 1
@@ -366,7 +382,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="a DatasetConfig field, e.g. downscale_p=0.3 (repeatable)")
     ap.add_argument("--val-variants", action="store_true",
                     help="also write the extra held-out sets: signs of one origin (data_val_icon.yaml, "
-                         "data_val_gtsrb.yaml) and the frames at half size (data_val_x0.5.yaml)")
+                         "data_val_gtsrb.yaml), real traffic-light heads of the tl_crops test split "
+                         "(data_val_tl_real.yaml) and the frames at half size (data_val_x0.5.yaml)")
     ap.add_argument("--val-scales", type=float, nargs="+", default=list(VAL_SCALES), metavar="S",
                     help="with --val-variants: the sizes of the resized held-out sets, data_val_x<S>.yaml "
                          "(default: 0.5); e.g. 0.75 shows what a detector input of 0.75 of the panorama would see")
@@ -393,7 +410,7 @@ def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: boo
     """The extra held-out sets :func:`build_val_variant` (per sign origin) and :func:`build_scaled_variant` (one
     per size in ``scales``)."""
     ds_dir = Path(ds_dir)
-    for origin in ("gtsrb", "icon"):
+    for origin in VAL_ORIGINS:
         if not (only_missing and (ds_dir / f"data_val_{origin}.yaml").exists()):
             build_val_variant(ds_dir, origin, cfg)
     for scale in scales:
@@ -401,21 +418,30 @@ def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: boo
             build_scaled_variant(ds_dir, scale)
 
 
+#: The pasted-object origins of the held-out sets :func:`build_val_variant` writes.
+VAL_ORIGINS = ("gtsrb", "icon", "tl_real")
+#: Real heads per held-out frame of the ``tl_real`` set (the 297 test-split heads over Town02's 184 frames).
+VAL_REAL_LIGHTS_PER_FRAME = (1, 1, 2, 2, 3)
+
+
 def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None = None) -> dict:
     """Extra held-out set inside an existing dataset: all Town02 frames (their derived light labels) with
-    signs only from ``origin`` ("gtsrb" = held-out GTSRB tracks, "icon" = icons). Written as
-    ``images/val_<origin>``, ``labels/val_<origin>`` and ``data_val_<origin>.yaml``; seeded separately
-    (seed + 1000) so the main dataset is unchanged."""
+    pasted objects only from ``origin``: signs ("gtsrb" = held-out GTSRB tracks, "icon" = icons) or real
+    traffic-light heads ("tl_real" = the tl_crops package's test split; no signs; an ``origins`` file per frame
+    tells them from the CARLA heads, so the evaluation scores them apart). Written as ``images/val_<origin>``,
+    ``labels/val_<origin>`` and ``data_val_<origin>.yaml``; seeded separately (seed + 1000) so the main
+    dataset is unchanged."""
     cfg = cfg or DatasetConfig()
     ds_dir = Path(ds_dir)
     root = Path(cfg.data_root)
     cdir = root / "carla_od"
     split = f"val_{origin}"
-    for sub in ("images", "labels"):
+    for sub in ("images", "labels", "origins"):
         d = ds_dir / sub / split
         if d.exists():
             shutil.rmtree(d)
-        d.mkdir(parents=True)
+        if sub != "origins" or origin == "tl_real":
+            d.mkdir(parents=True)
     rng = np.random.default_rng(cfg.seed + 1000)
     rows = compose.read_gtsrb_labels(root / "gtsrb_crops")
     tracks = compose.split_gtsrb_tracks(rows, cfg.gtsrb_val_fraction, cfg.seed)
@@ -423,17 +449,23 @@ def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None
         sources = compose.load_gtsrb(root / "gtsrb_crops", tracks["val"])
     elif origin == "icon":
         sources = compose.load_icons(root / "icons")
+    elif origin == "tl_real":
+        sources = compose.load_real_lights(root / "tl_crops", "test")
     else:
         raise ValueError(f"unknown origin {origin!r}")
     counts: Counter = Counter()
     n_img = 0
     for stem in [s for s in list_carla(root) if s.startswith(VAL_TOWNS)]:
         fr = load_carla_frame(cdir / "images", cdir / "labels", stem)
-        n = int(rng.choice(cfg.signs_per_frame))
-        img, placed = compose.compose_frame(fr.image, sources, rng, n, [b for _, b in fr.boxes])
+        lights = origin == "tl_real"
+        n = int(rng.choice(VAL_REAL_LIGHTS_PER_FRAME if lights else cfg.signs_per_frame))
+        img, placed = compose.compose_frame(fr.image, sources, rng, n, [b for _, b in fr.boxes], lights=lights)
         boxes = fr.boxes + [(p.cls, p.box) for p in placed]
         cv2.imwrite(str(ds_dir / "images" / split / f"{stem}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
         (ds_dir / "labels" / split / f"{stem}.txt").write_text(_yolo_lines(boxes, img.shape[1], img.shape[0]))
+        if lights:
+            (ds_dir / "origins" / split / f"{stem}.txt").write_text(
+                "".join(f"{o}\n" for o in ["carla"] * len(fr.boxes) + [p.origin for p in placed]))
         n_img += 1
         counts.update(c for c, _ in boxes)
     write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)

@@ -36,7 +36,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from tls_assist.training.dataset import build_dataset, dataset_config
+from tls_assist.training.dataset import VAL_ORIGINS, build_dataset, dataset_config
 from tls_assist.types import ALL_CLASSES
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -313,9 +313,10 @@ def evaluate(weights: Path, run_dir: Path, imgsz: int, tile_imgsz: int, threads:
     out = {}
     sets = [("val_full_frames", ds / "data_full.yaml", imgsz, "val"),
             ("val_tiles", ds / "data.yaml", tile_imgsz, "val_tiles")]
-    for origin in ("gtsrb", "icon"):  # signs of one origin only (built by dataset.build_val_variant)
+    for origin in VAL_ORIGINS:  # pasted objects of one origin only (built by dataset.build_val_variant)
         if (ds / f"data_val_{origin}.yaml").exists():
-            sets.append((f"val_full_frames_{origin}_signs", ds / f"data_val_{origin}.yaml", imgsz, f"val_{origin}"))
+            what = "lights" if origin == "tl_real" else "signs"
+            sets.append((f"val_full_frames_{origin}_{what}", ds / f"data_val_{origin}.yaml", imgsz, f"val_{origin}"))
     # the same full frames upscaled 1.6x (imgsz 1024): objects about as large as in a 1200x900 LMDrive frame
     sets.append(("val_full_frames_at_1024", ds / "data_full.yaml", int(round(imgsz * 1.6 / 32)) * 32, "val"))
     for key, data, sz, split in sets:
