@@ -255,6 +255,9 @@ def export(net, out: Path, classes: Sequence[str], family: str) -> None:
     onnx.save(proto, str(out))
 
 
+#: Extra held-out splits of a dataset reported per family when present (``dataset.build_val_variant``).
+HELD_OUT_VARIANTS: dict[str, tuple[str, ...]] = {"lights": ("val_tl_real",)}
+
 #: Colour (per-channel gain) augmentation per family: none for lights, whose state is their hue.
 COLOUR_AUGMENT = {"signs": 0.3, "lights": 0.0}
 
@@ -297,9 +300,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                             threads=a.threads) if a.detector else None
     rng = np.random.default_rng(a.seed)
     t0 = time.time()
-    data = {s: collect_crops(a.dataset / "images" / s, a.dataset / "labels" / s, classes, detector, rng,
-                             POSITIVE_COPIES if s == "train" else 1, JITTER if s == "train" else 0.0)
-            for s in ("train", "val")}
+
+    def crops_of(split: str):
+        return collect_crops(a.dataset / "images" / split, a.dataset / "labels" / split, classes, detector, rng,
+                             POSITIVE_COPIES if split == "train" else 1, JITTER if split == "train" else 0.0)
+
+    data = {s: crops_of(s) for s in ("train", "val")}
     real = a.family == "lights" and a.real_crops != "none"
     if real:
         from tls_assist.training.dataset import default_data_root
@@ -309,6 +315,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         data["train"] = (np.concatenate([data["train"][0], x]), np.concatenate([data["train"][1], y]),
                          {**data["train"][2], **c})
         data["val_real"] = real_light_crops(root, "test", classes, rng, 1, 0.0)
+    # held-out frames with pasted real objects, where the builder wrote them (drawn last: the rest is unchanged)
+    data.update({s: crops_of(s) for s in HELD_OUT_VARIANTS.get(a.family, ()) if (a.dataset / "images" / s).is_dir()})
     print("crops: " + ", ".join(f"{s} {len(d[1])} {d[2]}" for s, d in data.items())
           + f" ({time.time() - t0:.0f} s)", flush=True)
     net = train(data["train"][0], data["train"][1], len(classes), a.seed, a.epochs, a.threads,
