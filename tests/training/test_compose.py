@@ -20,11 +20,11 @@ needs_tl_crops = pytest.mark.skipif(not (TL_CROPS / "manifest.csv").exists(),
 needs_gtsrb = pytest.mark.skipif(not (GTSRB / "labels.csv").exists(), reason=f"GTSRB pack not present at {GTSRB}")
 
 
-def square_source(cls: str = "stop", size: int = 64, origin: str = "icon") -> compose.SignSource:
+def square_source(cls: str = "stop", size: int = 64, origin: str = "icon") -> compose.PasteSource:
     patch = np.zeros((size, size, 4), np.uint8)
     patch[..., 2] = 220
     patch[..., 3] = 255
-    return compose.SignSource(cls, patch, (0, 0, size, size), origin)
+    return compose.PasteSource(cls, patch, (0, 0, size, size), origin)
 
 
 @pytest.mark.parametrize("name, track", [("00012_00029.png", "00012"), ("stop/00003_00010.png", "00003"),

@@ -387,7 +387,7 @@ def evaluate(images: Sequence[ImageData], class_names: Sequence[str], conf_thr: 
     for origin in origins:
         by_origin[origin] = {name: origin_counts(m, c, origin, min_height=0.0) for c, name in enumerate(names)
                              if ((m.gt_cls == c) & (m.gt_origin == origin)).any()}
-        if light_view is not None and (lm.gt_origin == origin).any():  # real heads against CARLA's, say
+        if light_view is not None and (lm.gt_origin == origin).any():  # e.g. pasted real heads vs CARLA's own
             by_origin[origin][LIGHT] = origin_counts(lm, 0, origin, min_height=0.0)
             by_origin[origin][LIGHT_GE15] = origin_counts(lm, 0, origin, min_height=15.0)
 

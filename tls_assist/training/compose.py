@@ -41,8 +41,9 @@ MAX_H = 80
 
 
 @dataclass(frozen=True)
-class SignSource:
-    """One pasteable sign: BGRA patch plus the sign's box inside the patch ``(x1, y1, x2, y2)``."""
+class PasteSource:
+    """One pasteable object (a sign or a traffic-light head): BGRA patch plus the object's box inside the patch
+    ``(x1, y1, x2, y2)``."""
 
     cls: str
     patch: np.ndarray  # uint8 HxWx4 (alpha 255 = opaque)
@@ -56,14 +57,14 @@ def gtsrb_track(file_name: str) -> str:
     return Path(file_name).name[:5]
 
 
-def load_icons(icons_dir: str | Path) -> list[SignSource]:
+def load_icons(icons_dir: str | Path) -> list[PasteSource]:
     out = []
     for cls, name in ICON_FILES.items():
         im = cv2.imread(str(Path(icons_dir) / name), cv2.IMREAD_UNCHANGED)
         if im is None or im.ndim != 3 or im.shape[2] != 4:
             raise FileNotFoundError(f"icon {name} missing or not RGBA under {icons_dir}")
         ys, xs = np.nonzero(im[..., 3] > 127)
-        out.append(SignSource(cls, im, (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1), "icon"))
+        out.append(PasteSource(cls, im, (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1), "icon"))
     return out
 
 
@@ -89,7 +90,7 @@ def split_gtsrb_tracks(rows: Sequence[dict], val_fraction: float = 0.2, seed: in
     return out
 
 
-def load_gtsrb(gtsrb_dir: str | Path, keys: set | None = None) -> list[SignSource]:
+def load_gtsrb(gtsrb_dir: str | Path, keys: set | None = None) -> list[PasteSource]:
     """GTSRB crops as BGRA patches (feathered alpha) with their ROI; ``keys`` filters ``(cls, track)``."""
     out = []
     for r in read_gtsrb_labels(gtsrb_dir):
@@ -101,7 +102,7 @@ def load_gtsrb(gtsrb_dir: str | Path, keys: set | None = None) -> list[SignSourc
         h, w = im.shape[:2]
         roi = (int(r["roi_x1"]), int(r["roi_y1"]), min(w, int(r["roi_x2"]) + 1), min(h, int(r["roi_y2"]) + 1))
         alpha = _feather_alpha(h, w, roi)
-        out.append(SignSource(r["cls"], np.dstack([im, alpha]), roi, "gtsrb", r["track"]))
+        out.append(PasteSource(r["cls"], np.dstack([im, alpha]), roi, "gtsrb", r["track"]))
     return out
 
 
@@ -122,7 +123,7 @@ LIGHT_MAX_H = 90
 REAL_LIGHT_STATES: tuple[str, ...] = ("red", "yellow", "green")
 
 
-def load_real_lights(tl_dir: str | Path, split: str) -> list[SignSource]:
+def load_real_lights(tl_dir: str | Path, split: str) -> list[PasteSource]:
     """The ``tl_crops`` heads of one package split ("train" or "test") as opaque BGRA patches whose ROI is the
     whole crop."""
     manifest = Path(tl_dir) / "manifest.csv"
@@ -137,7 +138,7 @@ def load_real_lights(tl_dir: str | Path, split: str) -> list[SignSource]:
             if im is None:
                 continue
             h, w = im.shape[:2]
-            out.append(SignSource(r["cls"], np.dstack([im, np.full((h, w), 255, np.uint8)]), (0, 0, w, h),
+            out.append(PasteSource(r["cls"], np.dstack([im, np.full((h, w), 255, np.uint8)]), (0, 0, w, h),
                                   "tl_real", Path(r["file"]).stem))
     return out
 
@@ -181,7 +182,7 @@ def sample_light_place(rng: np.random.Generator, frame_w: int, frame_h: int, hea
     return float(x), float(max(y, head_h / 2 + 1))
 
 
-def _jitter_patch(src: SignSource, target_h: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _jitter_patch(src: PasteSource, target_h: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Scale (sign ROI to ``target_h`` px), squeeze, rotate, blur and colour-jitter a patch.
     Returns (BGRA patch, 4 corner points of the sign ROI in the patch)."""
     patch = src.patch
@@ -226,7 +227,7 @@ def _jitter_patch(src: SignSource, target_h: float, rng: np.random.Generator) ->
     return np.dstack([bgr, warped[..., 3]]), roi_pts
 
 
-def paste(frame_bgr: np.ndarray, src: SignSource, center: tuple[float, float], target_h: float,
+def paste(frame_bgr: np.ndarray, src: PasteSource, center: tuple[float, float], target_h: float,
           rng: np.random.Generator, occlude_p: float = 0.12, pole: bool = True) -> Placed | None:
     """Paste ``src`` into ``frame_bgr`` (in place) centred at ``center`` with sign height ``target_h``.
     Returns the label (sign box clipped to the frame) or ``None`` if too little of it is visible."""
@@ -283,14 +284,14 @@ def _overlaps(box: Sequence[float], others: Sequence[Sequence[float]], margin: f
     return False
 
 
-def compose_frame(frame_bgr: np.ndarray, sources: Sequence[SignSource], rng: np.random.Generator, n_signs: int,
+def compose_frame(frame_bgr: np.ndarray, sources: Sequence[PasteSource], rng: np.random.Generator, n_signs: int,
                   avoid: Sequence[Sequence[float]] = (), icon_p: float = 0.4, lights: bool = False
                   ) -> tuple[np.ndarray, list[Placed]]:
     """Paste ``n_signs`` signs (``lights``: traffic-light heads) into a copy of the frame, avoiding the ``avoid``
     boxes (existing objects). ``icon_p`` is the share of icon sources where both kinds exist for a class."""
     out = frame_bgr.copy()
     H, W = out.shape[:2]
-    by_cls: dict[str, dict[str, list[SignSource]]] = {}
+    by_cls: dict[str, dict[str, list[PasteSource]]] = {}
     for s in sources:
         by_cls.setdefault(s.cls, {}).setdefault(s.origin, []).append(s)
     classes = sorted(by_cls)

@@ -226,6 +226,13 @@ def _yolo_lines(boxes: Sequence, w: int, h: int) -> str:
     return "\n".join(lines) + ("\n" if lines else "")
 
 
+def write_origins(path: Path, origins: Sequence[str]) -> None:
+    """One origin token per label line (``carla``, ``icon``, ``gtsrb``, ``tl_real``), so that the evaluation can
+    score the objects of each origin apart."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(f"{o}\n" for o in origins))
+
+
 def write_data_yaml(path: Path, root: Path, val: str) -> None:
     names = "\n".join(f'  {i}: "{c}"' for i, c in enumerate(ALL_CLASSES))
     path.write_text(f'path: "{root.resolve()}"\ntrain: images/train\nval: images/{val}\nnames:\n{names}\n')
@@ -271,10 +278,8 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
         cv2.imwrite(str(tmp / "images" / split / f"{name}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
         h, w = img.shape[:2]
         (tmp / "labels" / split / f"{name}.txt").write_text(_yolo_lines(boxes, w, h))
-        if origins is not None:  # one token per label line, so evaluation can score icon and GTSRB signs apart
-            folder = tmp / "origins" / split
-            folder.mkdir(parents=True, exist_ok=True)
-            (folder / f"{name}.txt").write_text("".join(f"{o}\n" for o in origins))
+        if origins is not None:
+            write_origins(tmp / "origins" / split / f"{name}.txt", origins)
         img_counts[split] += 1
         if not boxes:
             neg_counts[split] += 1
@@ -407,7 +412,7 @@ VAL_SCALES = (0.5,)
 
 def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: bool = False,
                        scales: Sequence[float] = VAL_SCALES) -> None:
-    """The extra held-out sets :func:`build_val_variant` (per sign origin) and :func:`build_scaled_variant` (one
+    """The extra held-out sets :func:`build_val_variant` (one per origin of the pasted objects) and :func:`build_scaled_variant` (one
     per size in ``scales``)."""
     ds_dir = Path(ds_dir)
     for origin in VAL_ORIGINS:
@@ -440,8 +445,8 @@ def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None
         d = ds_dir / sub / split
         if d.exists():
             shutil.rmtree(d)
-        if sub != "origins" or origin == "tl_real":
-            d.mkdir(parents=True)
+    for sub in ("images", "labels"):
+        (ds_dir / sub / split).mkdir(parents=True)
     rng = np.random.default_rng(cfg.seed + 1000)
     rows = compose.read_gtsrb_labels(root / "gtsrb_crops")
     tracks = compose.split_gtsrb_tracks(rows, cfg.gtsrb_val_fraction, cfg.seed)
@@ -455,17 +460,17 @@ def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None
         raise ValueError(f"unknown origin {origin!r}")
     counts: Counter = Counter()
     n_img = 0
+    lights = origin == "tl_real"
     for stem in [s for s in list_carla(root) if s.startswith(VAL_TOWNS)]:
         fr = load_carla_frame(cdir / "images", cdir / "labels", stem)
-        lights = origin == "tl_real"
         n = int(rng.choice(VAL_REAL_LIGHTS_PER_FRAME if lights else cfg.signs_per_frame))
         img, placed = compose.compose_frame(fr.image, sources, rng, n, [b for _, b in fr.boxes], lights=lights)
         boxes = fr.boxes + [(p.cls, p.box) for p in placed]
         cv2.imwrite(str(ds_dir / "images" / split / f"{stem}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
         (ds_dir / "labels" / split / f"{stem}.txt").write_text(_yolo_lines(boxes, img.shape[1], img.shape[0]))
         if lights:
-            (ds_dir / "origins" / split / f"{stem}.txt").write_text(
-                "".join(f"{o}\n" for o in ["carla"] * len(fr.boxes) + [p.origin for p in placed]))
+            write_origins(ds_dir / "origins" / split / f"{stem}.txt",
+                          ["carla"] * len(fr.boxes) + [p.origin for p in placed])
         n_img += 1
         counts.update(c for c, _ in boxes)
     write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
