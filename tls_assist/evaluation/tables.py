@@ -73,6 +73,10 @@ def class_table(model: Mapping[str, Any]) -> str:
     return table(header, rows)
 
 
+#: How the class-agnostic light views read in the tables.
+VIEW_LABELS = {LIGHT: f"{LIGHT} (any state)", LIGHT_GE15: f"{LIGHT} (any state) >= 15 px"}
+
+
 def _cell(value: float | None, n: int) -> str:
     return f"{fmt(value, 2)} ({n})" if n else "- (0)"
 
@@ -85,7 +89,7 @@ def bucket_table(model: Mapping[str, Any]) -> str:
     rows = []
     for view in [v for v in order if v in buckets] + [v for v in buckets if v not in order]:
         b = buckets[view]
-        label = "light (any state)" if view == LIGHT else view
+        label = VIEW_LABELS.get(view, view)
         if all(b[k]["gt"] == 0 and b[k]["pred"] == 0 for k in names):
             continue
         rows.append([label] + [_cell(b[k]["recall"], b[k]["gt"]) for k in names]
@@ -112,9 +116,7 @@ def origin_table(model: Mapping[str, Any]) -> str:
     rows = []
     for origin, per in model["metrics"].get("by_origin", {}).items():
         for view, r in per.items():
-            label = f"{LIGHT} (any state)" if view == LIGHT else (f"{LIGHT} (any state) >= 15 px"
-                                                                   if view == LIGHT_GE15 else view)
-            rows.append([origin, label, r["gt"], r["tp"], r["fp"], r["precision"], r["recall"], r["f1"]])
+            rows.append([origin, VIEW_LABELS.get(view, view), r["gt"], r["tp"], r["fp"], r["precision"], r["recall"], r["f1"]])
     return table(["origin", "class", "GT", "TP", "FP", "P", "R", "F1"], rows)
 
 
