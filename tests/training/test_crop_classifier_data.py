@@ -3,6 +3,7 @@ random boxes (no torch needed for this part)."""
 
 import shutil
 
+import cv2
 import numpy as np
 
 from pathlib import Path
@@ -60,6 +61,24 @@ def test_light_classifier_crops_leave_off_lights_out(tmp_path, example_frames):
     assert list(y[:2]) == [lights.index("green")] * 2
 
 
+def test_light_crops_count_colour_spot_backgrounds(tmp_path):
+    images, labels = tmp_path / "images", tmp_path / "labels"
+    images.mkdir()
+    labels.mkdir()
+    image = np.full((120, 200, 3), 90, np.uint8)
+    image[60:66, 100:106] = (255, 30, 30)  # a red spot that is no light
+    image[10:16, 20:26] = (40, 255, 120)  # a green spot inside the labelled light below
+    cv2.imwrite(str(images / "a.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    (labels / "a.txt").write_text(f"{ALL_CLASSES.index('green')} {23 / 200} {20 / 120} {10 / 200} {24 / 120}\n")
+    lights = FAMILIES["lights"]
+    _, y, counts = collect_crops(images, labels, lights, None, np.random.default_rng(0), copies=1, jitter=0.0,
+                                 colour_spots=4)
+    assert counts["colour_spot"] == 1 and counts["object"] == 1
+    assert (y == lights.index("background")).sum() == counts["random"] + counts["colour_spot"]
+    _, _, without = collect_crops(images, labels, lights, None, np.random.default_rng(0), copies=1, jitter=0.0)
+    assert "colour_spot" not in without
+
+
 def test_confusion_counts_and_accuracy():
     report = confusion(np.array([0, 0, 1, 5]), np.array([0, 1, 1, 5]), CLASSES)
     assert report["accuracy"] == 0.75
@@ -83,3 +102,18 @@ def test_real_light_crops_follow_the_package_split(split, copies, expected):
 def test_real_light_crops_without_the_pack_say_what_to_do(tmp_path):
     with pytest.raises(ModelError, match="--real-crops none"):
         real_light_crops(tmp_path, "train", FAMILIES["lights"], np.random.default_rng(0), 1, 0.0)
+
+
+@pytest.mark.parametrize("angle, rgb, expected", [
+    (0.0, (1.0, 0.0, 0.0), (1.0, 0.0, 0.0)),
+    (2 * np.pi / 3, (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),  # red turned a third of the way round is green
+    (4 * np.pi / 3, (1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    (1.0, (0.4, 0.4, 0.4), (0.4, 0.4, 0.4)),  # grey has no hue to turn
+])
+def test_rotate_hue_turns_colours_about_the_grey_axis(angle, rgb, expected):
+    torch = pytest.importorskip("torch", reason="the [train] extra (torch, Ultralytics) is not installed")
+    from tls_assist.training.crop_classifier import rotate_hue
+
+    x = torch.tensor(rgb, dtype=torch.float32)[None, :, None, None].repeat(1, 1, 2, 2)
+    out = rotate_hue(x, torch.tensor([angle]))
+    assert torch.allclose(out[0, :, 0, 0], torch.tensor(expected), atol=1e-5)

@@ -180,12 +180,20 @@ def test_real_light_variant_holds_the_test_split_heads_with_their_origins(small_
     assert pasted >= 184  # one to three heads per frame
 
 
+def _build_without_and_with(tmp_path, **extra) -> tuple[dict, dict]:
+    """The stats of two small builds, under tmp_path/a without and tmp_path/b with the ``extra`` fields."""
+    base = dict(seed=5, negative_tiles=0, variants_per_frame=1)
+    return (ds.build_dataset(tmp_path / "a", ds.DatasetConfig(**base), limit_frames=12),
+            ds.build_dataset(tmp_path / "b", ds.DatasetConfig(**base, **extra), limit_frames=12))
+
+
+def _files(root, kind: str, split: str) -> dict:
+    return {p.name: p.read_bytes() for p in (root / kind / split).iterdir()}
+
+
 @needs_data
 def test_real_lights_join_the_training_tiles_only_when_asked(tmp_path):
-    base = dict(seed=5, negative_tiles=0, variants_per_frame=1)
-    without = ds.build_dataset(tmp_path / "a", ds.DatasetConfig(**base), limit_frames=12)
-    with_heads = ds.build_dataset(tmp_path / "b", ds.DatasetConfig(**base, real_lights_per_frame=(2,)),
-                                  limit_frames=12)
+    without, with_heads = _build_without_and_with(tmp_path, real_lights_per_frame=(2,))
     assert "tl_real" not in without["sign_origins"]["train"]
     assert with_heads["sign_origins"]["train"]["tl_real"] >= 12
     lights = lambda st: sum(st["boxes"]["train"][s] for s in ("red", "yellow", "green"))  # noqa: E731
@@ -197,8 +205,22 @@ def test_real_lights_join_the_training_tiles_only_when_asked(tmp_path):
     assert signs(tmp_path / "a") == signs(tmp_path / "b")
 
 
+@needs_data
+def test_distractors_change_pixels_never_labels(tmp_path):
+    without, with_fakes = _build_without_and_with(tmp_path, distractors_per_frame=(3,))
+    assert "distractor" not in without["sign_origins"]["train"]
+    assert with_fakes["sign_origins"]["train"]["distractor"] >= 12
+    assert with_fakes["boxes"] == without["boxes"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert _files(a, "labels", "train") == _files(b, "labels", "train")
+    before, after = _files(a, "images", "train"), _files(b, "images", "train")
+    assert before.keys() == after.keys() and any(before[k] != after[k] for k in before)
+    assert _files(a, "images", "val") == _files(b, "images", "val")  # the held-out town is never touched
+
+
 @pytest.mark.parametrize("settings, expected", [
     ([], {}),
+    (["distractors_per_frame=[0, 1, 2]"], {"distractors_per_frame": (0, 1, 2)}),
     (["real_lights_per_frame=[0, 1, 2]"], {"real_lights_per_frame": (0, 1, 2)}),
     (["downscale_p=0.3", "variants_per_frame=3"], {"downscale_p": 0.3, "variants_per_frame": 3}),
     (["upscale_range=[1.2, 1.8]", "rare_state_centre=true"], {"upscale_range": (1.2, 1.8), "rare_state_centre": True}),

@@ -277,7 +277,7 @@ def paste(frame_bgr: np.ndarray, src: PasteSource, center: tuple[float, float], 
     return Placed(src.cls, (float(cx1), float(cy1), float(cx2), float(cy2)), src.origin)
 
 
-def _overlaps(box: Sequence[float], others: Sequence[Sequence[float]], margin: float = 2.0) -> bool:
+def overlaps(box: Sequence[float], others: Sequence[Sequence[float]], margin: float = 2.0) -> bool:
     for o in others:
         if box[0] < o[2] + margin and o[0] < box[2] + margin and box[1] < o[3] + margin and o[1] < box[3] + margin:
             return True
@@ -315,7 +315,7 @@ def compose_frame(frame_bgr: np.ndarray, sources: Sequence[PasteSource], rng: np
                 cx, cy = sample_place(rng, W, H, h)
             est_w = h * (src.roi[2] - src.roi[0]) / (src.roi[3] - src.roi[1])
             est = (cx - est_w / 2 - 2, cy - h / 2 - 2, cx + est_w / 2 + 2, cy + h / 2 + 2 + 2 * h)
-            if _overlaps(est, taken):
+            if overlaps(est, taken):
                 continue
             p = paste(out, src, (cx, cy), h, rng)
             if p is not None:

@@ -12,7 +12,11 @@ held-out town with held-out GTSRB tracks for the report), all cut by the same ``
 * every labelled object of the family, several times with the box jittered as much as the detector's boxes are
   off;
 * ``background``: the detector's own false alarms of the family on those images (hard negatives: red patches,
-  windows, tail lights), the labelled objects of the other family, and random boxes away from any object.
+  windows, tail lights), the labelled objects of the other family, random boxes away from any object, and
+  (lights, ``colour_spots_per_image``) head-shaped boxes around lamp-coloured spots that are not a labelled
+  light (:mod:`tls_assist.training.negatives`): tail lights, windows, hydrants, sign rims. The detector's own
+  false alarms are few on the towns it trained on (~200), while a new town brings new ones of exactly this
+  kind; ``background_hue_rotation`` turns the hue of that share of the background crops at random in training.
 
 The light classifier also learns from real photos (``tl_crops``, the package's train split; its test split is
 reported as ``val_real``), so that a real head is not taken for background.
@@ -38,6 +42,7 @@ import numpy as np
 from tls_assist.detection.crop_classifier import BACKGROUND, crop_batch
 from tls_assist.errors import ModelError
 from tls_assist.training.dataset import read_yolo_labels
+from tls_assist.training.negatives import colour_spot_boxes
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES, SIGN_CLASSES, iou
 
 #: The classes each family's classifier decides between; ``off`` is never labelled in the data, so the light
@@ -51,8 +56,7 @@ POSITIVE_COPIES = 4
 REAL_COPIES = 2  # each real photo twice (once jittered): ~1/3 of the light positives, CARLA keeps the majority
 RECIPE = {"crop_size": CROP_SIZE, "context": CONTEXT, "jitter": JITTER, "positive_copies": POSITIVE_COPIES,
           "epochs": 14, "batch": 128, "lr": 2e-3, "weight_decay": 1e-4, "hard_negative_conf": 0.05,
-          "random_backgrounds_per_image": 1}
-
+          "random_backgrounds_per_image": 1, "colour_spots_per_image": 0, "background_hue_rotation": 0.0}
 
 def _read_labels(path: Path, w: int, h: int) -> list[tuple[str, tuple[float, float, float, float]]]:
     """A label file's boxes as (class name, float pixel box); sub-pixel boxes, unlike the builder's masks."""
@@ -70,13 +74,15 @@ def _jitter(box, rng: np.random.Generator, amount: float):
 
 
 def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], detector, rng: np.random.Generator,
-                  copies: int, jitter: float) -> tuple[np.ndarray, np.ndarray, dict]:
+                  copies: int, jitter: float, colour_spots: int = 0) -> tuple[np.ndarray, np.ndarray, dict]:
     """(N, 3, S, S) float16 crops, (N,) indices into ``classes`` (whose last entry is ``background``), and
     counts of where they came from."""
     family = set(classes) - {BACKGROUND}
     background = list(classes).index(BACKGROUND)
     crops, labels = [], []
     counts = {"object": 0, "hard_negative": 0, "other_family": 0, "random": 0}
+    if colour_spots:
+        counts["colour_spot"] = 0
     files = sorted(p for p in images_dir.iterdir() if p.suffix.lower() in (".jpg", ".png"))
     if not files:
         raise ModelError(f"no images in {images_dir}")
@@ -114,6 +120,10 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
                 boxes.append(box)
                 cls.append(background)
                 counts["random"] += 1
+        for box in colour_spot_boxes(image, [b for c, b in gt if c in LIGHT_STATES], rng, colour_spots):
+            boxes.append(box)
+            cls.append(background)
+            counts["colour_spot"] += 1
         if boxes:
             crops.append(crop_batch(image, boxes, CROP_SIZE, CONTEXT).astype(np.float16))
             labels.extend(cls)
@@ -159,12 +169,26 @@ def build_net(n_classes: int):
                          nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Dropout(0.2), nn.Linear(128, n_classes))
 
 
-def augment(x, generator, colour: float = 0.3):
-    """Batch augmentation on (B, 3, S, S) tensors in [0, 1] (see the module docstring)."""
+def rotate_hue(x, angle):
+    """(B, 3, S, S) RGB in [0, 1] with each image's colours turned by ``angle`` (B,) radians about the grey axis."""
+    import torch
+
+    u = torch.full((3,), 3 ** -0.5)
+    cross = torch.tensor([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    cos, sin = torch.cos(angle)[:, None, None], torch.sin(angle)[:, None, None]
+    m = cos * torch.eye(3) + (1 - cos) * torch.outer(u, u) + sin * cross  # Rodrigues: (B, 3, 3)
+    return torch.einsum("bij,bjhw->bihw", m, x).clamp(0, 1)
+
+
+def augment(x, generator, colour: float = 0.3, recolour=None):
+    """Batch augmentation on (B, 3, S, S) tensors in [0, 1] (see the module docstring); ``recolour`` (B,) marks
+    the crops whose hue may be turned at random (backgrounds: a green window is as much background as a blue one)."""
     import torch
     import torch.nn.functional as F
 
     b, _, s, _ = x.shape
+    if recolour is not None and recolour.any():
+        x[recolour] = rotate_hue(x[recolour], torch.rand(int(recolour.sum()), generator=generator) * 2 * math.pi)
     small = torch.rand(b, generator=generator) < 0.5
     if small.any():  # a sign of 10-30 px upscaled to the crop size, as the detector's small boxes are
         side = int(torch.randint(10, 30, (1,), generator=generator))
@@ -187,7 +211,7 @@ def augment(x, generator, colour: float = 0.3):
 
 
 def train(x: np.ndarray, y: np.ndarray, n_classes: int, seed: int, epochs: int, threads: int, colour: float,
-          log=print):
+          log=print, background_hue: float = 0.0):
     import torch
 
     torch.manual_seed(seed)
@@ -208,7 +232,10 @@ def train(x: np.ndarray, y: np.ndarray, n_classes: int, seed: int, epochs: int, 
         total, correct, t0 = 0.0, 0, time.time()
         for i in range(0, len(order), RECIPE["batch"]):
             idx = order[i:i + RECIPE["batch"]]
-            xb = augment(xt[idx].float(), generator, colour)
+            recolour = None
+            if background_hue > 0:  # the background class is the last
+                recolour = (yt[idx] == n_classes - 1) & (torch.rand(len(idx), generator=generator) < background_hue)
+            xb = augment(xt[idx].float(), generator, colour, recolour)
             out = net(xb)
             loss = loss_fn(out, yt[idx])
             opt.zero_grad()
@@ -277,6 +304,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "is reported as val_real)")
     ap.add_argument("--data-root", type=Path, default=None,
                     help="the data packs (default: $TLS_ASSIST_DATA or shared/data beside the checkout)")
+    ap.add_argument("--colour-spots", type=int, default=RECIPE["colour_spots_per_image"],
+                    help="lights only: background boxes around lamp-coloured spots per training image "
+                         f"(default {RECIPE['colour_spots_per_image']})")
+    ap.add_argument("--background-hue", type=float, default=RECIPE["background_hue_rotation"],
+                    help="lights only: share of background crops whose hue is turned at random in training "
+                         f"(default {RECIPE['background_hue_rotation']})")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, default=RECIPE["epochs"])
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -301,9 +334,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     rng = np.random.default_rng(a.seed)
     t0 = time.time()
 
+    spots = a.colour_spots if a.family == "lights" else 0
+    background_hue = a.background_hue if a.family == "lights" else 0.0
+
     def crops_of(split: str):
+        train = split == "train"
         return collect_crops(a.dataset / "images" / split, a.dataset / "labels" / split, classes, detector, rng,
-                             POSITIVE_COPIES if split == "train" else 1, JITTER if split == "train" else 0.0)
+                             POSITIVE_COPIES if train else 1, JITTER if train else 0.0, spots if train else 0)
 
     data = {s: crops_of(s) for s in ("train", "val")}
     real = a.family == "lights" and a.real_crops != "none"
@@ -320,8 +357,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("crops: " + ", ".join(f"{s} {len(d[1])} {d[2]}" for s, d in data.items())
           + f" ({time.time() - t0:.0f} s)", flush=True)
     net = train(data["train"][0], data["train"][1], len(classes), a.seed, a.epochs, a.threads,
-                COLOUR_AUGMENT[a.family], log=lambda m: print(m, flush=True))
-    report = {"recipe": {**RECIPE, "family": a.family, "epochs": a.epochs, "seed": a.seed, "classes": list(classes),
+                COLOUR_AUGMENT[a.family], log=lambda m: print(m, flush=True), background_hue=background_hue)
+    report = {"recipe": {**RECIPE, "family": a.family, "epochs": a.epochs, "colour_spots_per_image": spots,
+                         "background_hue_rotation": background_hue, "seed": a.seed, "classes": list(classes),
                          "colour_augment": COLOUR_AUGMENT[a.family], "dataset": str(a.dataset),
                          "detector": str(a.detector), "real_crops": a.real_crops if real else "none",
                          **({"real_copies": REAL_COPIES} if real else {})},

@@ -21,6 +21,8 @@ Rules
   pasted above the road of training composites; the package's test split goes into the held-out
   ``data_val_tl_real.yaml`` only. Their draws come from a generator of their own, so a build without them
   draws exactly as before (with them, the tiles may centre on a pasted head, and later draws move).
+* Optionally (``distractors_per_frame``) unlabelled look-alikes of a head are pasted the same way
+  (:mod:`tls_assist.training.negatives`), from a generator of their own: a build without them draws as before.
 
 Everything is seeded; the same seed and inputs give byte-identical label files. Pure numpy / OpenCV / yaml.
 """
@@ -39,8 +41,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from tls_assist.training import compose, lamp_state
-from tls_assist.types import ALL_CLASSES
+from tls_assist.training import compose, lamp_state, negatives
+from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
 CLASS_ID = {c: i for i, c in enumerate(ALL_CLASSES)}
 CARLA_TRAFFIC_LIGHT = 3
@@ -48,6 +50,7 @@ CARLA_TRAFFIC_SIGN = 4
 VAL_TOWNS = ("Town02",)
 #: Offset of the seed of the real-light generator (its own, so that the other draws do not move).
 REAL_LIGHT_SEED_OFFSET = 2000
+DISTRACTOR_SEED_OFFSET = 3000
 
 
 DEVELOPER_DATA = Path("/work/shared/data")  # where the developer machines keep the data packs
@@ -85,6 +88,9 @@ class DatasetConfig:
     signs_per_frame: tuple = (0, 1, 1, 2, 2, 3)  # drawn uniformly
     # real traffic-light heads pasted per training composite, drawn uniformly; () = none (CARLA heads only)
     real_lights_per_frame: tuple = ()
+    # unlabelled look-alikes of a head (``negatives.paste_distractors``) pasted per training composite, drawn
+    # uniformly; () = none
+    distractors_per_frame: tuple = ()
     gtsrb_val_fraction: float = 0.2
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
@@ -268,6 +274,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
 
     real_lights = compose.load_real_lights(root / "tl_crops", "train") if cfg.real_lights_per_frame else []
     light_rng = np.random.default_rng(cfg.seed + REAL_LIGHT_SEED_OFFSET)
+    distractor_rng = np.random.default_rng(cfg.seed + DISTRACTOR_SEED_OFFSET)
 
     stems = list_carla(root)
     if limit_frames:
@@ -328,6 +335,11 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
                                                    avoid + [p.box for p in placed], lights=True)
                 placed = placed + heads
             boxes = fr.boxes + [(p.cls, p.box) for p in placed]
+            if cfg.distractors_per_frame:
+                img, fakes = negatives.paste_distractors(
+                    img, distractor_rng, int(distractor_rng.choice(cfg.distractors_per_frame)),
+                    [b for c, b in boxes if c in LIGHT_STATES], [b for _, b in boxes])
+                origin_counts["train"]["distractor"] += len(fakes)
             for p in placed:
                 origin_counts["train"][p.origin] += 1
             for k in range(cfg.tiles_per_variant):

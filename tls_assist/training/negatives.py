@@ -1,0 +1,112 @@
+"""Hard negatives that look like traffic lights: lamp-coloured spots that are not a labelled light.
+
+A new town brings false alarms of one kind: saturated red, amber, green or cyan spots in a dark surround (tail
+lights, lit windows, hydrants, sign rims), while the towns a model trained on hold few of them in the colours of
+a lamp. Two consumers:
+
+* the light classifier's ``background`` crops (``crop_classifier.collect_crops``): head-shaped boxes around such
+  spots, whose hue its training may turn at random (a green window is as much background as a blue one);
+* the detector's training composites (``DatasetConfig.distractors_per_frame``): unlabelled look-alikes pasted
+  like the real heads are (hard-edged, above the horizon, at head sizes), so that neither a pasted patch's edge
+  nor a lamp colour alone makes a light.
+
+Pure numpy / OpenCV; no torch.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from tls_assist.training import compose
+
+# spot colours in OpenCV's HSV (hue 0-179): a lamp's red (wrapping around 0), amber and green through cyan, and
+# the blue of windows, which a hue rotation turns into any lamp's colour
+SPOT_HUES = ((0, 8), (170, 179), (12, 32), (45, 130))
+SPOT_MIN_SATURATION, SPOT_MIN_VALUE = 80, 110
+SPOT_SIDE = (2, 40)  # px: a lamp of a 6-120 px head
+#: a distractor is enlarged at most this much from the patch it is cut from (more would only blur it)
+DISTRACTOR_MAX_UPSCALE = 3.0
+
+
+def colour_spot_boxes(image: np.ndarray, avoid: Sequence, rng: np.random.Generator, limit: int) -> list[tuple]:
+    """Up to ``limit`` boxes shaped like a traffic-light head (or a lamp alone) around saturated spots of a
+    lamp's colours in an RGB image, none of whose spots lies inside a box of ``avoid`` (the labelled lights)."""
+    if limit <= 0:
+        return []
+    hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)
+    hue = hsv[..., 0]
+    mask = np.zeros(hue.shape, np.uint8)
+    for lo, hi in SPOT_HUES:
+        mask |= ((hue >= lo) & (hue <= hi)).astype(np.uint8)
+    mask &= (hsv[..., 1] >= SPOT_MIN_SATURATION) & (hsv[..., 2] >= SPOT_MIN_VALUE)
+    n, _, stats, centres = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    spots = []
+    for i in range(1, n):
+        w, h, area = stats[i, cv2.CC_STAT_WIDTH], stats[i, cv2.CC_STAT_HEIGHT], stats[i, cv2.CC_STAT_AREA]
+        cx, cy = centres[i]
+        if (SPOT_SIDE[0] <= max(w, h) <= SPOT_SIDE[1] and area >= 3
+                and not any(b[0] <= cx <= b[2] and b[1] <= cy <= b[3] for b in avoid)):
+            spots.append((float(cx), float(cy), float(max(w, h))))
+    boxes = []
+    for k in rng.permutation(len(spots))[:limit]:
+        cx, cy, d = spots[k]
+        if rng.random() < 0.3:  # a box around the lit lamp alone, as the detector draws for far heads
+            half_w = half_h = 0.8 * d
+            top = cy - half_h
+        else:  # a vertical three-lamp head with this spot as its top, middle or bottom lamp
+            half_w, half_h = 0.8 * d, 1.7 * d
+            top = cy - d * (0.6 + 1.1 * int(rng.integers(0, 3)))
+        boxes.append((cx - half_w, top, cx + half_w, top + 2 * half_h))
+    return boxes
+
+
+def turn_hue(bgr: np.ndarray, shift: int) -> np.ndarray:
+    """A BGR uint8 image with its hue turned by ``shift`` of OpenCV's 180 steps."""
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    hsv[..., 0] = ((hsv[..., 0].astype(np.int32) + shift) % 180).astype(np.uint8)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+
+
+def paste_distractors(frame_bgr: np.ndarray, rng: np.random.Generator, n: int, lights: Sequence,
+                      taken: Sequence) -> tuple[np.ndarray, list[tuple]]:
+    """A copy of the frame with ``n`` unlabelled look-alikes of a traffic-light head pasted above the horizon:
+    each a head-shaped patch of the frame around a lamp-coloured spot that is not one of the ``lights`` boxes
+    (a random patch where there is none), its hue turned at random, pasted hard-edged away from the ``taken``
+    boxes (the labels). Returns the frame and the pasted boxes."""
+    out = frame_bgr.copy()
+    H, W = out.shape[:2]
+    rgb = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2RGB)
+    spots = colour_spot_boxes(rgb, lights, rng, n)
+    pasted: list[tuple] = []
+    occupied = [tuple(b) for b in taken]
+    for k in range(n):
+        if k < len(spots):
+            x1, y1, x2, y2 = spots[k]
+        else:
+            h = float(rng.uniform(8, 40))
+            w = h * float(rng.uniform(0.35, 0.6))
+            x1, y1 = float(rng.uniform(0, W - w)), float(rng.uniform(0, H - h))
+            x2, y2 = x1 + w, y1 + h
+        x1, y1 = int(max(0, round(x1))), int(max(0, round(y1)))
+        x2, y2 = int(min(W, round(x2))), int(min(H, round(y2)))
+        if x2 - x1 < 3 or y2 - y1 < 4:
+            continue
+        patch = turn_hue(frame_bgr[y1:y2, x1:x2], int(rng.integers(0, 180)))
+        target_h = min(compose.sample_height(rng, compose.LIGHT_MIN_H, compose.LIGHT_MAX_H),
+                       DISTRACTOR_MAX_UPSCALE * (y2 - y1))
+        target_w = max(2, int(round(target_h * (x2 - x1) / (y2 - y1))))
+        target_h = max(3, int(round(target_h)))
+        cx, cy = compose.sample_light_place(rng, W, H, target_h)
+        box = (cx - target_w / 2, cy - target_h / 2, cx + target_w / 2, cy + target_h / 2)
+        bx1, by1 = int(round(box[0])), int(round(box[1]))
+        if bx1 < 0 or by1 < 0 or bx1 + target_w > W or by1 + target_h > H or compose.overlaps(box, occupied):
+            continue
+        out[by1:by1 + target_h, bx1:bx1 + target_w] = cv2.resize(patch, (target_w, target_h),
+                                                                  interpolation=cv2.INTER_LINEAR)
+        placed = (float(bx1), float(by1), float(bx1 + target_w), float(by1 + target_h))
+        pasted.append(placed)
+        occupied.append(placed)
+    return out, pasted
