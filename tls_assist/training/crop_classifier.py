@@ -58,6 +58,7 @@ RECIPE = {"crop_size": CROP_SIZE, "context": CONTEXT, "jitter": JITTER, "positiv
           "epochs": 14, "batch": 128, "lr": 2e-3, "weight_decay": 1e-4, "hard_negative_conf": 0.05,
           "random_backgrounds_per_image": 1, "colour_spots_per_image": 0, "background_hue_rotation": 0.0}
 
+
 def _read_labels(path: Path, w: int, h: int) -> list[tuple[str, tuple[float, float, float, float]]]:
     """A label file's boxes as (class name, float pixel box); sub-pixel boxes, unlike the builder's masks."""
     return [(ALL_CLASSES[c], ((xc - bw / 2) * w, (yc - bh / 2) * h, (xc + bw / 2) * w, (yc + bh / 2) * h))

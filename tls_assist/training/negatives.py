@@ -23,7 +23,8 @@ import numpy as np
 from tls_assist.training import compose
 
 # spot colours in OpenCV's HSV (hue 0-179): a lamp's red (wrapping around 0), amber and green through cyan, and
-# the blue of windows, which a hue rotation turns into any lamp's colour
+# the blue of windows, which a hue rotation turns into any lamp's colour. Wider and dimmer than the lit-lamp rule
+# of detection/lamp_colour.py on purpose: a look-alike is what that rule would half accept.
 SPOT_HUES = ((0, 8), (170, 179), (12, 32), (45, 130))
 SPOT_MIN_SATURATION, SPOT_MIN_VALUE = 80, 110
 SPOT_SIDE = (2, 40)  # px: a lamp of a 6-120 px head
