@@ -252,7 +252,10 @@ def test_the_service_process_starts_answers_and_stops_on_ctrl_c():
 
     process = subprocess.Popen([sys.executable, "-m", "tls_assist.integrations.service", "--port", "0",
                                 "--no-preload", "--log-level", "warning"],
-                               stderr=subprocess.PIPE, text=True, cwd=str(Path(__file__).resolve().parents[2]))
+                               stderr=subprocess.PIPE, text=True, cwd=str(Path(__file__).resolve().parents[2]),
+                               # a non-interactive shell starts background jobs with SIGINT ignored, and a child
+                               # inherits that: the service gets the Ctrl-C a terminal would deliver
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         line = process.stderr.readline()
         match = re.search(r"listening on http://([\d.]+):(\d+)", line)
@@ -268,7 +271,11 @@ def test_the_service_process_starts_answers_and_stops_on_ctrl_c():
             assert raw_request(address, "GET", "/health")[0] == 200
     finally:
         process.send_signal(signal.SIGINT)
-        _, err = process.communicate(timeout=20)
+        try:
+            _, err = process.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            process.kill()  # never leave a listening service behind a failed test
+            raise
     assert process.returncode == 0 and "stopped" in err
 
 
