@@ -7,10 +7,9 @@ import pytest
 from tls_assist.training.negatives import colour_spot_boxes, paste_distractors, turn_hue
 
 
-def _grey_with_spot(rgb, side: int, at=(100, 60)) -> np.ndarray:
+def _grey_with_spot(rgb, side: int) -> np.ndarray:
     image = np.full((120, 200, 3), 90, np.uint8)
-    x, y = at
-    image[y:y + side, x:x + side] = rgb
+    image[60:60 + side, 100:100 + side] = rgb
     return image
 
 
@@ -69,15 +68,10 @@ def test_distractors_are_pasted_above_the_horizon_away_from_the_labels():
         assert x2 <= label[0] - 2 or x1 >= label[2] + 2 or y2 <= label[1] - 2 or y1 >= label[3] + 2
     changed = np.argwhere(np.any(out != frame, axis=2))
     assert len(changed) and changed[:, 0].max() < 190
-    assert np.array_equal(out[label_rows(label)], frame[label_rows(label)])
+    assert np.array_equal(out[20:170, 300:340], frame[20:170, 300:340])  # the label's pixels are kept
 
 
-def label_rows(box):
-    x1, y1, x2, y2 = (int(v) for v in box)
-    return slice(y1, y2), slice(x1, x2)
-
-
-def test_distractors_leave_the_lights_alone_and_repeat_with_the_seed():
+def test_distractors_repeat_with_the_seed():
     frame = _sky_frame()
     light = (95.0, 295.0, 111.0, 311.0)  # the spot is a labelled light: no patch is cut around it
     first = paste_distractors(frame, np.random.default_rng(4), 3, [light], [light])
