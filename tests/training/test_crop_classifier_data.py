@@ -76,7 +76,21 @@ def test_light_crops_count_colour_spot_backgrounds(tmp_path):
     assert counts["colour_spot"] == 1 and counts["object"] == 1
     assert (y == lights.index("background")).sum() == counts["random"] + counts["colour_spot"]
     _, _, without = collect_crops(images, labels, lights, None, np.random.default_rng(0), copies=1, jitter=0.0)
-    assert "colour_spot" not in without
+    assert "colour_spot" not in without and "window" not in without
+
+
+def test_light_crops_count_painted_window_backgrounds(tmp_path):
+    images, labels = tmp_path / "images", tmp_path / "labels"
+    images.mkdir()
+    labels.mkdir()
+    cv2.imwrite(str(images / "a.png"), np.full((380, 640, 3), 90, np.uint8))
+    (labels / "a.txt").write_text(f"{ALL_CLASSES.index('red')} 0.5 0.2 0.02 0.06\n")
+    lights = FAMILIES["lights"]
+    x, y, counts = collect_crops(images, labels, lights, None, np.random.default_rng(0), copies=1, jitter=0.0,
+                                 windows=3)
+    assert 1 <= counts["window"] <= 3 and counts["object"] == 1
+    assert (y == lights.index("background")).sum() == counts["random"] + counts["window"]
+    assert len(x) == len(y)
 
 
 def test_confusion_counts_and_accuracy():

@@ -206,10 +206,11 @@ def test_real_lights_join_the_training_tiles_only_when_asked(tmp_path):
 
 
 @needs_data
-def test_distractors_change_pixels_never_labels(tmp_path):
-    without, with_fakes = _build_without_and_with(tmp_path, distractors_per_frame=(3,))
-    assert "distractor" not in without["sign_origins"]["train"]
-    assert with_fakes["sign_origins"]["train"]["distractor"] >= 12
+@pytest.mark.parametrize("field, origin", [("distractors_per_frame", "distractor"), ("windows_per_frame", "window")])
+def test_look_alikes_change_pixels_never_labels(tmp_path, field, origin):
+    without, with_fakes = _build_without_and_with(tmp_path, **{field: (3,)})
+    assert origin not in without["sign_origins"]["train"]
+    assert with_fakes["sign_origins"]["train"][origin] >= 12
     assert with_fakes["boxes"] == without["boxes"]
     a, b = tmp_path / "a", tmp_path / "b"
     assert _files(a, "labels", "train") == _files(b, "labels", "train")
@@ -221,6 +222,7 @@ def test_distractors_change_pixels_never_labels(tmp_path):
 @pytest.mark.parametrize("settings, expected", [
     ([], {}),
     (["distractors_per_frame=[0, 1, 2]"], {"distractors_per_frame": (0, 1, 2)}),
+    (["windows_per_frame=[1, 2]"], {"windows_per_frame": (1, 2)}),
     (["real_lights_per_frame=[0, 1, 2]"], {"real_lights_per_frame": (0, 1, 2)}),
     (["downscale_p=0.3", "variants_per_frame=3"], {"downscale_p": 0.3, "variants_per_frame": 3}),
     (["upscale_range=[1.2, 1.8]", "rare_state_centre=true"], {"upscale_range": (1.2, 1.8), "rare_state_centre": True}),

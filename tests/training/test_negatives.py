@@ -1,10 +1,11 @@
-"""Look-alikes of traffic lights: lamp-coloured spots that are not lights, and the unlabelled heads pasted from
-them."""
+"""Look-alikes of traffic lights: lamp-coloured spots that are not lights, painted windows, and the unlabelled
+heads pasted from them."""
 
 import numpy as np
 import pytest
 
-from tls_assist.training.negatives import colour_spot_boxes, paste_distractors, turn_hue
+from tls_assist.training.negatives import (WINDOW_HEIGHT, colour_spot_boxes, paint_windows,
+                                           paste_distractors, turn_hue)
 
 
 def _grey_with_spot(rgb, side: int) -> np.ndarray:
@@ -78,3 +79,36 @@ def test_distractors_repeat_with_the_seed():
     again = paste_distractors(frame, np.random.default_rng(4), 3, [light], [light])
     assert first[1] == again[1] and np.array_equal(first[0], again[0])
     assert paste_distractors(frame, np.random.default_rng(4), 0, [], [])[1] == []
+
+
+def test_windows_are_painted_as_bright_panes_away_from_the_labels():
+    image = np.full((380, 640, 3), 90, np.uint8)
+    label = (300.0, 20.0, 340.0, 170.0)
+    out, boxes = paint_windows(image, [label], np.random.default_rng(0), 8)
+    assert boxes and len(boxes) <= 8
+    assert np.all(image == 90)  # the input is left alone
+    assert np.array_equal(out[20:170, 300:340], image[20:170, 300:340])
+    for x1, y1, x2, y2 in boxes:
+        assert 0 <= x1 < x2 <= 640 and 0 <= y1 < y2 <= 380
+        assert y2 - y1 <= WINDOW_HEIGHT[1] + 1
+        assert x2 <= label[0] or x1 >= label[2] or y2 <= label[1] or y1 >= label[3]
+        inside = out[int(y1):int(y2), int(x1):int(x2)]
+        assert np.any(inside != 90)
+    # each window is one colour of panes in a frame: its most saturated pixels are far from grey
+    x1, y1, x2, y2 = (int(v) for v in boxes[0])
+    pixels = out[y1:y2, x1:x2].reshape(-1, 3).astype(int)
+    assert (pixels.max(axis=1) - pixels.min(axis=1)).max() >= 40
+
+
+@pytest.mark.parametrize("n, shape", [(0, (380, 640, 3)), (5, (8, 8, 3))])  # none asked; no room for any
+def test_windows_none_when_not_asked_or_no_room(n, shape):
+    image = np.full(shape, 90, np.uint8)
+    out, boxes = paint_windows(image, [], np.random.default_rng(1), n)
+    assert boxes == [] and np.array_equal(out, image)
+
+
+def test_windows_repeat_with_the_seed():
+    image = np.full((380, 640, 3), 90, np.uint8)
+    first = paint_windows(image, [], np.random.default_rng(5), 4)
+    again = paint_windows(image, [], np.random.default_rng(5), 4)
+    assert first[1] == again[1] and np.array_equal(first[0], again[0])

@@ -14,9 +14,11 @@ held-out town with held-out GTSRB tracks for the report), all cut by the same ``
 * ``background``: the detector's own false alarms of the family on those images (hard negatives: red patches,
   windows, tail lights), the labelled objects of the other family, random boxes away from any object, and
   (lights, ``colour_spots_per_image``) head-shaped boxes around lamp-coloured spots that are not a labelled
-  light (:mod:`tls_assist.training.negatives`): tail lights, windows, hydrants, sign rims. The detector's own
-  false alarms are few on the towns it trained on (~200), while a new town brings new ones of exactly this
-  kind; ``background_hue_rotation`` turns the hue of that share of the background crops at random in training.
+  light (:mod:`tls_assist.training.negatives`): tail lights, windows, hydrants, sign rims, and
+  (``windows_per_image``) windows painted into the image, a framed grid of bright panes in any hue. The
+  detector's own false alarms are few on the towns it trained on (~200), while a new town brings new ones of
+  exactly this kind; ``background_hue_rotation`` turns the hue of that share of the background crops at random
+  in training.
 
 The light classifier also learns from real photos (``tl_crops``, the package's train split; its test split is
 reported as ``val_real``), so that a real head is not taken for background.
@@ -42,7 +44,7 @@ import numpy as np
 from tls_assist.detection.crop_classifier import BACKGROUND, crop_batch
 from tls_assist.errors import ModelError
 from tls_assist.training.dataset import read_yolo_labels
-from tls_assist.training.negatives import colour_spot_boxes
+from tls_assist.training.negatives import colour_spot_boxes, paint_windows
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES, SIGN_CLASSES, iou
 
 #: The classes each family's classifier decides between; ``off`` is never labelled in the data, so the light
@@ -56,7 +58,8 @@ POSITIVE_COPIES = 4
 REAL_COPIES = 2  # each real photo twice (once jittered): ~1/3 of the light positives, CARLA keeps the majority
 RECIPE = {"crop_size": CROP_SIZE, "context": CONTEXT, "jitter": JITTER, "positive_copies": POSITIVE_COPIES,
           "epochs": 14, "batch": 128, "lr": 2e-3, "weight_decay": 1e-4, "hard_negative_conf": 0.05,
-          "random_backgrounds_per_image": 1, "colour_spots_per_image": 0, "background_hue_rotation": 0.0}
+          "random_backgrounds_per_image": 1, "colour_spots_per_image": 0, "windows_per_image": 0,
+          "background_hue_rotation": 0.0}
 
 
 def _read_labels(path: Path, w: int, h: int) -> list[tuple[str, tuple[float, float, float, float]]]:
@@ -75,7 +78,8 @@ def _jitter(box, rng: np.random.Generator, amount: float):
 
 
 def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], detector, rng: np.random.Generator,
-                  copies: int, jitter: float, colour_spots: int = 0) -> tuple[np.ndarray, np.ndarray, dict]:
+                  copies: int, jitter: float, colour_spots: int = 0, windows: int = 0
+                  ) -> tuple[np.ndarray, np.ndarray, dict]:
     """(N, 3, S, S) float16 crops, (N,) indices into ``classes`` (whose last entry is ``background``), and
     counts of where they came from."""
     family = set(classes) - {BACKGROUND}
@@ -84,6 +88,8 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
     counts = {"object": 0, "hard_negative": 0, "other_family": 0, "random": 0}
     if colour_spots:
         counts["colour_spot"] = 0
+    if windows:
+        counts["window"] = 0
     files = sorted(p for p in images_dir.iterdir() if p.suffix.lower() in (".jpg", ".png"))
     if not files:
         raise ModelError(f"no images in {images_dir}")
@@ -128,6 +134,12 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
         if boxes:
             crops.append(crop_batch(image, boxes, CROP_SIZE, CONTEXT).astype(np.float16))
             labels.extend(cls)
+        if windows:
+            painted, window_boxes = paint_windows(image, [b for _, b in gt], rng, windows)
+            if window_boxes:
+                crops.append(crop_batch(painted, window_boxes, CROP_SIZE, CONTEXT).astype(np.float16))
+                labels.extend([background] * len(window_boxes))
+                counts["window"] += len(window_boxes)
     return np.concatenate(crops), np.array(labels, np.int64), counts
 
 
@@ -308,6 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--colour-spots", type=int, default=RECIPE["colour_spots_per_image"],
                     help="lights only: background boxes around lamp-coloured spots per training image "
                          f"(default {RECIPE['colour_spots_per_image']})")
+    ap.add_argument("--windows", type=int, default=RECIPE["windows_per_image"],
+                    help="lights only: painted windows (framed bright panes of any hue) per training image, as "
+                         f"background (default {RECIPE['windows_per_image']})")
     ap.add_argument("--background-hue", type=float, default=RECIPE["background_hue_rotation"],
                     help="lights only: share of background crops whose hue is turned at random in training "
                          f"(default {RECIPE['background_hue_rotation']})")
@@ -336,12 +351,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.time()
 
     spots = a.colour_spots if a.family == "lights" else 0
+    windows = a.windows if a.family == "lights" else 0
     background_hue = a.background_hue if a.family == "lights" else 0.0
 
     def crops_of(split: str):
         train = split == "train"
         return collect_crops(a.dataset / "images" / split, a.dataset / "labels" / split, classes, detector, rng,
-                             POSITIVE_COPIES if train else 1, JITTER if train else 0.0, spots if train else 0)
+                             POSITIVE_COPIES if train else 1, JITTER if train else 0.0, spots if train else 0,
+                             windows if train else 0)
 
     data = {s: crops_of(s) for s in ("train", "val")}
     real = a.family == "lights" and a.real_crops != "none"
@@ -360,6 +377,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     net = train(data["train"][0], data["train"][1], len(classes), a.seed, a.epochs, a.threads,
                 COLOUR_AUGMENT[a.family], log=lambda m: print(m, flush=True), background_hue=background_hue)
     report = {"recipe": {**RECIPE, "family": a.family, "epochs": a.epochs, "colour_spots_per_image": spots,
+                         "windows_per_image": windows,
                          "background_hue_rotation": background_hue, "seed": a.seed, "classes": list(classes),
                          "colour_augment": COLOUR_AUGMENT[a.family], "dataset": str(a.dataset),
                          "detector": str(a.detector), "real_crops": a.real_crops if real else "none",

@@ -21,8 +21,9 @@ Rules
   pasted above the road of training composites; the package's test split goes into the held-out
   ``data_val_tl_real.yaml`` only. Their draws come from a generator of their own, so a build without them
   draws exactly as before (with them, the tiles may centre on a pasted head, and later draws move).
-* Optionally (``distractors_per_frame``) unlabelled look-alikes of a head are pasted the same way
-  (:mod:`tls_assist.training.negatives`), from a generator of their own: a build without them draws as before.
+* Optionally (``distractors_per_frame``) unlabelled look-alikes of a head are pasted the same way, and
+  (``windows_per_frame``) unlabelled windows are painted anywhere in the frame (:mod:`tls_assist.training.negatives`),
+  each from a generator of its own: a build without them draws as before.
 
 Everything is seeded; the same seed and inputs give byte-identical label files. Pure numpy / OpenCV / yaml.
 """
@@ -51,6 +52,7 @@ VAL_TOWNS = ("Town02",)
 #: Offset of the seed of the real-light generator (its own, so that the other draws do not move).
 REAL_LIGHT_SEED_OFFSET = 2000
 DISTRACTOR_SEED_OFFSET = 3000
+WINDOW_SEED_OFFSET = 4000
 
 
 DEVELOPER_DATA = Path("/work/shared/data")  # where the developer machines keep the data packs
@@ -91,6 +93,9 @@ class DatasetConfig:
     # unlabelled look-alikes of a head (``negatives.paste_distractors``) pasted per training composite, drawn
     # uniformly; () = none
     distractors_per_frame: tuple = ()
+    # unlabelled windows (``negatives.paint_windows``: a frame around bright panes of one random hue) painted per
+    # training composite, drawn uniformly; () = none
+    windows_per_frame: tuple = ()
     gtsrb_val_fraction: float = 0.2
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
@@ -275,6 +280,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
     real_lights = compose.load_real_lights(root / "tl_crops", "train") if cfg.real_lights_per_frame else []
     light_rng = np.random.default_rng(cfg.seed + REAL_LIGHT_SEED_OFFSET)
     distractor_rng = np.random.default_rng(cfg.seed + DISTRACTOR_SEED_OFFSET)
+    window_rng = np.random.default_rng(cfg.seed + WINDOW_SEED_OFFSET)
 
     stems = list_carla(root)
     if limit_frames:
@@ -340,6 +346,10 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
                     img, distractor_rng, int(distractor_rng.choice(cfg.distractors_per_frame)),
                     [b for c, b in boxes if c in LIGHT_STATES], [b for _, b in boxes])
                 origin_counts["train"]["distractor"] += len(fakes)
+            if cfg.windows_per_frame:
+                img, windows = negatives.paint_windows(img, avoid + [b for _, b in boxes], window_rng,
+                                                       int(window_rng.choice(cfg.windows_per_frame)))
+                origin_counts["train"]["window"] += len(windows)
             for p in placed:
                 origin_counts["train"][p.origin] += 1
             for k in range(cfg.tiles_per_variant):

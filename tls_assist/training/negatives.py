@@ -5,7 +5,9 @@ lights, lit windows, hydrants, sign rims), while the towns a model trained on ho
 a lamp. Two consumers:
 
 * the light classifier's ``background`` crops (``crop_classifier.collect_crops``): head-shaped boxes around such
-  spots, whose hue its training may turn at random (a green window is as much background as a blue one);
+  spots, whose hue its training may turn at random (a green window is as much background as a blue one), and
+  windows painted into the frame (a framed grid of bright panes in any hue: a real green lamp is as cyan as a
+  window reflecting the sky, so only the shape tells them apart);
 * the detector's training composites (``DatasetConfig.distractors_per_frame``): unlabelled look-alikes pasted
   like the real heads are (hard-edged, above the horizon, at head sizes), so that neither a pasted patch's edge
   nor a lamp colour alone makes a light.
@@ -30,6 +32,8 @@ SPOT_MIN_SATURATION, SPOT_MIN_VALUE = 80, 110
 SPOT_SIDE = (2, 40)  # px: a lamp of a 6-120 px head
 #: a distractor is enlarged at most this much from the patch it is cut from (more would only blur it)
 DISTRACTOR_MAX_UPSCALE = 3.0
+WINDOW_HEIGHT = (10, 80)  # px: the sizes at which the detector has proposed a window as a light
+WINDOW_PANES = ((1, 1), (2, 1), (1, 2), (2, 2), (3, 1), (3, 2))  # (rows, columns)
 
 
 def colour_spot_boxes(image: np.ndarray, avoid: Sequence, rng: np.random.Generator, limit: int) -> list[tuple]:
@@ -62,6 +66,53 @@ def colour_spot_boxes(image: np.ndarray, avoid: Sequence, rng: np.random.Generat
             top = cy - d * (0.6 + 1.1 * int(rng.integers(0, 3)))
         boxes.append((cx - half_w, top, cx + half_w, top + 2 * half_h))
     return boxes
+
+
+def paint_windows(image: np.ndarray, avoid: Sequence, rng: np.random.Generator, n: int
+                  ) -> tuple[np.ndarray, list[tuple]]:
+    """A copy of an RGB (or BGR: every colour is drawn at random) image with up to ``n`` windows painted away from
+    the ``avoid`` boxes and each other: a frame of one grey around a grid of bright, saturated panes of one random
+    hue that darken downwards. Returns the image and one box per window: the whole window, or one of its panes
+    (the detector boxes a lit pane as often as the window)."""
+    out = image.copy()
+    H, W = out.shape[:2]
+    boxes: list[tuple] = []
+    occupied = [tuple(b) for b in avoid]
+    for _ in range(n):
+        h = float(np.exp(rng.uniform(*np.log(WINDOW_HEIGHT))))
+        w = h * float(rng.uniform(0.4, 1.6))
+        if h + 2 > H or w + 2 > W:
+            continue
+        x1, y1 = int(rng.uniform(0, W - w)), int(rng.uniform(0, H - h))
+        x2, y2 = int(round(x1 + w)), int(round(y1 + h))
+        margin = 0.25 * max(w, h)  # the classifier's crop reaches beyond the box
+        if compose.overlaps((x1 - margin, y1 - margin, x2 + margin, y2 + margin), occupied):
+            continue
+        rows, cols = WINDOW_PANES[int(rng.integers(0, len(WINDOW_PANES)))]
+        bar = max(1, int(round(h * rng.uniform(0.05, 0.12))))
+        pane_h = (y2 - y1 - bar * (rows + 1)) / rows
+        pane_w = (x2 - x1 - bar * (cols + 1)) / cols
+        if pane_h < 2 or pane_w < 2:
+            continue
+        out[y1:y2, x1:x2] = int(rng.uniform(20, 230))
+        hsv = np.array([[[rng.integers(0, 180), rng.integers(80, 256), rng.integers(140, 256)]]], np.uint8)
+        colour = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0].astype(np.float32)
+        panes = []
+        for r in range(rows):
+            for c in range(cols):
+                py1 = int(round(y1 + bar + r * (pane_h + bar)))
+                px1 = int(round(x1 + bar + c * (pane_w + bar)))
+                py2, px2 = int(round(py1 + pane_h)), int(round(px1 + pane_w))
+                shade = np.linspace(1.0, rng.uniform(0.55, 1.0), py2 - py1, dtype=np.float32)[:, None, None]
+                pane = colour * shade + rng.normal(0, 6, (py2 - py1, px2 - px1, 3)).astype(np.float32)
+                out[py1:py2, px1:px2] = np.clip(pane, 0, 255).astype(np.uint8)
+                panes.append((float(px1), float(py1), float(px2), float(py2)))
+        if rng.random() < 0.5:
+            out[y1:y2, x1:x2] = cv2.GaussianBlur(out[y1:y2, x1:x2], (3, 3), 0)
+        window = (float(x1), float(y1), float(x2), float(y2))
+        boxes.append(panes[int(rng.integers(0, len(panes)))] if len(panes) > 1 and rng.random() < 0.35 else window)
+        occupied.append((x1 - margin, y1 - margin, x2 + margin, y2 + margin))
+    return out, boxes
 
 
 def turn_hue(bgr: np.ndarray, shift: int) -> np.ndarray:
