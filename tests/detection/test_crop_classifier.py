@@ -82,6 +82,19 @@ def test_two_boxes_of_one_sign_merge_after_relabelling():
     assert got[0].conf == pytest.approx(math.sqrt(0.5))
 
 
+@pytest.mark.parametrize("second, second_probs, kept", [
+    ((4, 4, 16, 10), [1, 0, 0, 0], 1),  # a lamp-only box inside the head's box: the same object
+    ((-10, -10, 30, 40), [1, 0, 0, 0], 1),  # a loose box around it (IoU 0.2 with it): the same object
+    ((10, 0, 30, 20), [1, 0, 0, 0], 2),  # half of it beside the first: another object
+    ((4, 4, 16, 10), [0, 1, 0, 0], 2),  # inside, but another class: NMS is per class
+])
+def test_a_box_mostly_inside_a_more_confident_one_of_its_class_is_that_object(second, second_probs, kept):
+    found = [Detection("stop", 0.81, (0, 0, 20, 20)), Detection("stop", 0.64, second)]
+    two = TwoStageDetector(FixedDetector(found), [FixedClassifier([[1, 0, 0, 0], second_probs])], FLOORS)
+    got = two.detect(np.zeros((48, 48, 3), np.uint8))
+    assert len(got) == kept and got[0].box == (0, 0, 20, 20)
+
+
 def test_missing_or_foreign_classifier_files_are_model_errors(tmp_path):
     with pytest.raises(ModelError, match="not found"):
         CropClassifier(tmp_path / "none.onnx")

@@ -140,10 +140,27 @@ def proposal_thresholds(thresholds: Mapping[str, float], classifiers: Sequence[C
     return {c: float(t) ** 2 if c in refined else float(t) for c, t in thresholds.items()}
 
 
+#: share of the smaller of two boxes of one class inside the larger above which they are one object, whatever
+#: their IoU: a lamp-only box inside its head's box, or a loose box around a head (IoU < 0.5 with the tight one)
+SAME_OBJECT_INSIDE = 0.8
+
+
+def _inside_share(a: Sequence[float], b: Sequence[float]) -> float:
+    """The share of the smaller box's area that lies inside the other box."""
+    w = min(a[2], b[2]) - max(a[0], b[0])
+    h = min(a[3], b[3]) - max(a[1], b[1])
+    if w <= 0 or h <= 0:
+        return 0.0
+    smaller = min((a[2] - a[0]) * (a[3] - a[1]), (b[2] - b[0]) * (b[3] - b[1]))
+    return w * h / max(smaller, 1e-9)
+
+
 def _nms(detections: list[Detection], threshold: float) -> list[Detection]:
-    """Per-class greedy NMS: two boxes of a sign the detector gave two classes may now share one."""
+    """Per-class greedy NMS: two boxes of a sign the detector gave two classes may now share one, and a box
+    mostly inside a more confident box of its class (or around one) is that object (``SAME_OBJECT_INSIDE``)."""
     kept: list[Detection] = []
     for d in sorted(detections, key=lambda d: -d.conf):
-        if all(k.cls != d.cls or iou(k.box, d.box) <= threshold for k in kept):
+        if all(k.cls != d.cls or (iou(k.box, d.box) <= threshold and _inside_share(k.box, d.box) < SAME_OBJECT_INSIDE)
+               for k in kept):
             kept.append(d)
     return kept
