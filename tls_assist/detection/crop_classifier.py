@@ -155,12 +155,15 @@ def _inside_share(a: Sequence[float], b: Sequence[float]) -> float:
     return w * h / max(smaller, 1e-9)
 
 
+def _same_object(a: Sequence[float], b: Sequence[float], nms_iou: float) -> bool:
+    return iou(a, b) > nms_iou or _inside_share(a, b) >= SAME_OBJECT_INSIDE
+
+
 def _nms(detections: list[Detection], threshold: float) -> list[Detection]:
     """Per-class greedy NMS: two boxes of a sign the detector gave two classes may now share one, and a box
     mostly inside a more confident box of its class (or around one) is that object (``SAME_OBJECT_INSIDE``)."""
     kept: list[Detection] = []
     for d in sorted(detections, key=lambda d: -d.conf):
-        if all(k.cls != d.cls or (iou(k.box, d.box) <= threshold and _inside_share(k.box, d.box) < SAME_OBJECT_INSIDE)
-               for k in kept):
+        if all(k.cls != d.cls or not _same_object(k.box, d.box, threshold) for k in kept):
             kept.append(d)
     return kept

@@ -22,8 +22,8 @@ Rules
   ``data_val_tl_real.yaml`` only. Their draws come from a generator of their own, so a build without them
   draws exactly as before (with them, the tiles may centre on a pasted head, and later draws move).
 * Optionally (``distractors_per_frame``) unlabelled look-alikes of a head are pasted the same way, and
-  (``windows_per_frame``) unlabelled windows are painted anywhere in the frame (:mod:`tls_assist.training.negatives`),
-  each from a generator of its own: a build without them draws as before.
+  (``windows_per_frame``) unlabelled windows are painted anywhere in the frame
+  (:mod:`tls_assist.training.negatives`), each from a generator of its own: a build without them draws as before.
 
 Everything is seeded; the same seed and inputs give byte-identical label files. Pure numpy / OpenCV / yaml.
 """

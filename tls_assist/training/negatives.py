@@ -10,7 +10,8 @@ a lamp. Two consumers:
   window reflecting the sky, so only the shape tells them apart);
 * the detector's training composites (``DatasetConfig.distractors_per_frame``): unlabelled look-alikes pasted
   like the real heads are (hard-edged, above the horizon, at head sizes), so that neither a pasted patch's edge
-  nor a lamp colour alone makes a light.
+  nor a lamp colour alone makes a light; and (``DatasetConfig.windows_per_frame``) the same painted windows,
+  unlabelled.
 
 Pure numpy / OpenCV; no torch.
 """
@@ -32,7 +33,7 @@ SPOT_MIN_SATURATION, SPOT_MIN_VALUE = 80, 110
 SPOT_SIDE = (2, 40)  # px: a lamp of a 6-120 px head
 #: a distractor is enlarged at most this much from the patch it is cut from (more would only blur it)
 DISTRACTOR_MAX_UPSCALE = 3.0
-WINDOW_HEIGHT = (10, 80)  # px: the sizes at which the detector has proposed a window as a light
+WINDOW_HEIGHT = (10, 80)  # px: a window is a look-alike at the sizes of a head
 WINDOW_PANES = ((1, 1), (2, 1), (1, 2), (2, 2), (3, 1), (3, 2))  # (rows, columns)
 
 
@@ -86,7 +87,8 @@ def paint_windows(image: np.ndarray, avoid: Sequence, rng: np.random.Generator, 
         x1, y1 = int(rng.uniform(0, W - w)), int(rng.uniform(0, H - h))
         x2, y2 = int(round(x1 + w)), int(round(y1 + h))
         margin = 0.25 * max(w, h)  # the classifier's crop reaches beyond the box
-        if compose.overlaps((x1 - margin, y1 - margin, x2 + margin, y2 + margin), occupied):
+        reach = (x1 - margin, y1 - margin, x2 + margin, y2 + margin)
+        if compose.overlaps(reach, occupied):
             continue
         rows, cols = WINDOW_PANES[int(rng.integers(0, len(WINDOW_PANES)))]
         bar = max(1, int(round(h * rng.uniform(0.05, 0.12))))
@@ -111,7 +113,7 @@ def paint_windows(image: np.ndarray, avoid: Sequence, rng: np.random.Generator, 
             out[y1:y2, x1:x2] = cv2.GaussianBlur(out[y1:y2, x1:x2], (3, 3), 0)
         window = (float(x1), float(y1), float(x2), float(y2))
         boxes.append(panes[int(rng.integers(0, len(panes)))] if len(panes) > 1 and rng.random() < 0.35 else window)
-        occupied.append((x1 - margin, y1 - margin, x2 + margin, y2 + margin))
+        occupied.append(reach)
     return out, boxes
 
 
