@@ -89,13 +89,21 @@ class Detection:
             raise InputError(f"detection {dict(data)!r} has a non-numeric conf or box: {exc}") from None
 
 
+def _intersection(a: Sequence[float], b: Sequence[float]) -> float:
+    return max(0.0, min(a[2], b[2]) - max(a[0], b[0])) * max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+
+
 def iou(a: Sequence[float], b: Sequence[float]) -> float:
     """Intersection over union of two (x1, y1, x2, y2) boxes."""
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
+    inter = _intersection(a, b)
     union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
     return inter / union if union > 0 else 0.0
+
+
+def inside_share(a: Sequence[float], b: Sequence[float]) -> float:
+    """The share of the smaller of two (x1, y1, x2, y2) boxes that lies inside the other."""
+    smaller = min((a[2] - a[0]) * (a[3] - a[1]), (b[2] - b[0]) * (b[3] - b[1]))
+    return _intersection(a, b) / smaller if smaller > 0 else 0.0
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ import numpy as np
 
 from tls_assist.detection.base import detect_explained
 from tls_assist.errors import ModelError
-from tls_assist.types import ALL_CLASSES, Detection, iou
+from tls_assist.types import ALL_CLASSES, Detection, inside_share, iou
 
 BACKGROUND = "background"
 
@@ -145,18 +145,8 @@ def proposal_thresholds(thresholds: Mapping[str, float], classifiers: Sequence[C
 SAME_OBJECT_INSIDE = 0.8
 
 
-def _inside_share(a: Sequence[float], b: Sequence[float]) -> float:
-    """The share of the smaller box's area that lies inside the other box."""
-    w = min(a[2], b[2]) - max(a[0], b[0])
-    h = min(a[3], b[3]) - max(a[1], b[1])
-    if w <= 0 or h <= 0:
-        return 0.0
-    smaller = min((a[2] - a[0]) * (a[3] - a[1]), (b[2] - b[0]) * (b[3] - b[1]))
-    return w * h / max(smaller, 1e-9)
-
-
 def _same_object(a: Sequence[float], b: Sequence[float], nms_iou: float) -> bool:
-    return iou(a, b) > nms_iou or _inside_share(a, b) >= SAME_OBJECT_INSIDE
+    return iou(a, b) > nms_iou or inside_share(a, b) >= SAME_OBJECT_INSIDE
 
 
 def _nms(detections: list[Detection], threshold: float) -> list[Detection]:
