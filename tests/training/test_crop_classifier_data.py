@@ -93,6 +93,21 @@ def test_light_crops_count_painted_window_backgrounds(tmp_path):
     assert len(x) == len(y)
 
 
+@pytest.mark.parametrize("asked", [0, 1, 4])
+def test_random_backgrounds_per_image_as_asked_and_away_from_objects(tmp_path, asked):
+    images, labels = tmp_path / "images", tmp_path / "labels"
+    images.mkdir()
+    labels.mkdir()
+    cv2.imwrite(str(images / "a.png"), np.full((380, 640, 3), 90, np.uint8))
+    (labels / "a.txt").write_text(f"{ALL_CLASSES.index('stop')} 0.5 0.5 0.05 0.08\n")
+    signs = FAMILIES["signs"]
+    _, y, counts = collect_crops(images, labels, signs, None, np.random.default_rng(0), copies=1, jitter=0.0,
+                                 random_backgrounds=asked)
+    # a box that overlaps the sign is skipped, so at most `asked`; the small sign leaves room for most
+    assert asked - 1 <= counts["random"] <= asked if asked else counts["random"] == 0
+    assert (y == signs.index("background")).sum() == counts["random"]
+
+
 def test_confusion_counts_and_accuracy():
     report = confusion(np.array([0, 0, 1, 5]), np.array([0, 1, 1, 5]), CLASSES)
     assert report["accuracy"] == 0.75

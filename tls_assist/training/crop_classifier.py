@@ -78,7 +78,8 @@ def _jitter(box, rng: np.random.Generator, amount: float):
 
 
 def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], detector, rng: np.random.Generator,
-                  copies: int, jitter: float, colour_spots: int = 0, windows: int = 0
+                  copies: int, jitter: float, colour_spots: int = 0, windows: int = 0,
+                  random_backgrounds: int = RECIPE["random_backgrounds_per_image"]
                   ) -> tuple[np.ndarray, np.ndarray, dict]:
     """(N, 3, S, S) float16 crops, (N,) indices into ``classes`` (whose last entry is ``background``), and
     counts of where they came from."""
@@ -119,7 +120,7 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
                     boxes.append(d.box)
                     cls.append(background)
                     counts["hard_negative"] += 1
-        for _ in range(RECIPE["random_backgrounds_per_image"]):
+        for _ in range(random_backgrounds):
             side = float(rng.uniform(10, min(80, h / 2, w / 2)))
             x, y = float(rng.uniform(0, w - side)), float(rng.uniform(0, h - side))
             box = (x, y, x + side, y + side)
@@ -317,6 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "is reported as val_real)")
     ap.add_argument("--data-root", type=Path, default=None,
                     help="the data packs (default: $TLS_ASSIST_DATA or shared/data beside the checkout)")
+    ap.add_argument("--random-backgrounds", type=int, default=RECIPE["random_backgrounds_per_image"],
+                    help="background boxes of 10-80 px at random places away from any object per training image "
+                         f"(default {RECIPE['random_backgrounds_per_image']})")
     ap.add_argument("--colour-spots", type=int, default=RECIPE["colour_spots_per_image"],
                     help="lights only: background boxes around lamp-coloured spots per training image "
                          f"(default {RECIPE['colour_spots_per_image']})")
@@ -358,7 +362,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         train = split == "train"
         return collect_crops(a.dataset / "images" / split, a.dataset / "labels" / split, classes, detector, rng,
                              POSITIVE_COPIES if train else 1, JITTER if train else 0.0, spots if train else 0,
-                             windows if train else 0)
+                             windows if train else 0,
+                             a.random_backgrounds if train else RECIPE["random_backgrounds_per_image"])
 
     data = {s: crops_of(s) for s in ("train", "val")}
     real = a.family == "lights" and a.real_crops != "none"
@@ -377,7 +382,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     net = train(data["train"][0], data["train"][1], len(classes), a.seed, a.epochs, a.threads,
                 COLOUR_AUGMENT[a.family], log=lambda m: print(m, flush=True), background_hue=background_hue)
     report = {"recipe": {**RECIPE, "family": a.family, "epochs": a.epochs, "colour_spots_per_image": spots,
-                         "windows_per_image": windows,
+                         "windows_per_image": windows, "random_backgrounds_per_image": a.random_backgrounds,
                          "background_hue_rotation": background_hue, "seed": a.seed, "classes": list(classes),
                          "colour_augment": COLOUR_AUGMENT[a.family], "dataset": str(a.dataset),
                          "detector": str(a.detector), "real_crops": a.real_crops if real else "none",
