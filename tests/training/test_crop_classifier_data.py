@@ -27,6 +27,16 @@ class OneFalseAlarm:
         return [Detection("stop", 0.3, (5, 5, 25, 25)), Detection("yield", 0.9, (200, 100, 230, 130))]
 
 
+def one_image_dataset(tmp_path, rgb, label_lines):
+    """images/ and labels/ holding one RGB image and its YOLO label lines."""
+    images, labels = tmp_path / "images", tmp_path / "labels"
+    images.mkdir()
+    labels.mkdir()
+    cv2.imwrite(str(images / "a.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    (labels / "a.txt").write_text(label_lines)
+    return images, labels
+
+
 def test_collect_crops_labels_every_source(tmp_path, example_frames):
     images, labels = tmp_path / "images", tmp_path / "labels"
     images.mkdir()
@@ -62,14 +72,11 @@ def test_light_classifier_crops_leave_off_lights_out(tmp_path, example_frames):
 
 
 def test_light_crops_count_colour_spot_backgrounds(tmp_path):
-    images, labels = tmp_path / "images", tmp_path / "labels"
-    images.mkdir()
-    labels.mkdir()
     image = np.full((120, 200, 3), 90, np.uint8)
     image[60:66, 100:106] = (255, 30, 30)  # a red spot that is no light
     image[10:16, 20:26] = (40, 255, 120)  # a green spot inside the labelled light below
-    cv2.imwrite(str(images / "a.png"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-    (labels / "a.txt").write_text(f"{ALL_CLASSES.index('green')} {23 / 200} {20 / 120} {10 / 200} {24 / 120}\n")
+    images, labels = one_image_dataset(
+        tmp_path, image, f"{ALL_CLASSES.index('green')} {23 / 200} {20 / 120} {10 / 200} {24 / 120}\n")
     lights = FAMILIES["lights"]
     _, y, counts = collect_crops(images, labels, lights, None, np.random.default_rng(0), copies=1, jitter=0.0,
                                  colour_spots=4)
@@ -80,11 +87,8 @@ def test_light_crops_count_colour_spot_backgrounds(tmp_path):
 
 
 def test_light_crops_count_painted_window_backgrounds(tmp_path):
-    images, labels = tmp_path / "images", tmp_path / "labels"
-    images.mkdir()
-    labels.mkdir()
-    cv2.imwrite(str(images / "a.png"), np.full((380, 640, 3), 90, np.uint8))
-    (labels / "a.txt").write_text(f"{ALL_CLASSES.index('red')} 0.5 0.2 0.02 0.06\n")
+    images, labels = one_image_dataset(tmp_path, np.full((380, 640, 3), 90, np.uint8),
+                                       f"{ALL_CLASSES.index('red')} 0.5 0.2 0.02 0.06\n")
     lights = FAMILIES["lights"]
     x, y, counts = collect_crops(images, labels, lights, None, np.random.default_rng(0), copies=1, jitter=0.0,
                                  windows=3)
@@ -95,11 +99,8 @@ def test_light_crops_count_painted_window_backgrounds(tmp_path):
 
 @pytest.mark.parametrize("asked", [0, 1, 4])
 def test_random_backgrounds_per_image_as_asked_and_away_from_objects(tmp_path, asked):
-    images, labels = tmp_path / "images", tmp_path / "labels"
-    images.mkdir()
-    labels.mkdir()
-    cv2.imwrite(str(images / "a.png"), np.full((380, 640, 3), 90, np.uint8))
-    (labels / "a.txt").write_text(f"{ALL_CLASSES.index('stop')} 0.5 0.5 0.05 0.08\n")
+    images, labels = one_image_dataset(tmp_path, np.full((380, 640, 3), 90, np.uint8),
+                                       f"{ALL_CLASSES.index('stop')} 0.5 0.5 0.05 0.08\n")
     signs = FAMILIES["signs"]
     _, y, counts = collect_crops(images, labels, signs, None, np.random.default_rng(0), copies=1, jitter=0.0,
                                  random_backgrounds=asked)
