@@ -105,7 +105,7 @@ def test_random_backgrounds_per_image_as_asked_and_away_from_objects(tmp_path, a
     _, y, counts = collect_crops(images, labels, signs, None, np.random.default_rng(0), copies=1, jitter=0.0,
                                  random_backgrounds=asked)
     # a box that overlaps the sign is skipped, so at most `asked`; the small sign leaves room for most
-    assert asked - 1 <= counts["random"] <= asked if asked else counts["random"] == 0
+    assert (asked - 1 <= counts["random"] <= asked) if asked else (counts["random"] == 0)
     assert (y == signs.index("background")).sum() == counts["random"]
 
 
