@@ -160,12 +160,14 @@ def test_replay_records_are_validated(record, message_part):
 ])
 def test_shipped_pipeline_wraps_the_fused_model_in_its_crop_classifiers(overrides, classifiers, stop_proposal,
                                                                          red_proposal):
-    from tls_assist.detection import LampLookDetector, TwoStageDetector
+    from tls_assist.detection import EnlargingDetector, LampLookDetector, TwoStageDetector
     from tls_assist.types import ALL_CLASSES
 
     pipeline = Pipeline.from_config(None, **overrides)
-    lights, signs = pipeline.detectors["lights"], pipeline.detectors["signs"]
-    assert lights is signs and isinstance(signs, TwoStageDetector)
+    lights, enlarging = pipeline.detectors["lights"], pipeline.detectors["signs"]
+    assert lights is enlarging and isinstance(enlarging, EnlargingDetector) and enlarging.min_side == 640
+    signs = enlarging.inner  # small frames are enlarged before every other layer
+    assert isinstance(signs, TwoStageDetector)
     assert [c.path.name for c in signs.classifiers] == classifiers
     assert isinstance(signs.inner, LampLookDetector)  # the second look sits between session and classifiers
     floors = dict(zip(ALL_CLASSES, signs.inner.inner.thresholds.tolist()))
@@ -204,12 +206,12 @@ def test_frame_reasons_say_what_the_second_stage_changed():
     ({"lights.enabled": False}, False),  # a sign-only session has no lights to look for
 ])
 def test_the_second_look_follows_the_config(overrides, looks):
-    from tls_assist.detection import LampLookDetector
+    from tls_assist.detection import LampLookDetector, layer
 
-    stage = Pipeline.from_config(None, **overrides).detectors["signs"]
-    assert isinstance(stage.inner, LampLookDetector) == looks
+    look = layer(Pipeline.from_config(None, **overrides).detectors["signs"], LampLookDetector)
+    assert (look is not None) == looks
     if looks:
-        assert (stage.inner.max_windows, stage.inner.zoom, stage.inner.rows) == (8, 1.5, 0.65)
+        assert (look.max_windows, look.zoom, look.rows) == (8, 1.5, 0.65)
 
 
 @pytest.mark.parametrize("detection", [

@@ -114,6 +114,11 @@ class DetectionConfig:
     )
     threads: int = param(0, "CPU threads of the inference session; 0 lets the backend choose")
     imgsz: int = param(1280, "longest side of the detector input in pixels (letterboxed, stride 32)")
+    min_imgsz: int = param(
+        640, "frames whose longest side is shorter are enlarged to it before the detection stage (boxes come "
+        "back in the frame's pixels): the detector was trained on 640-wide frames at their own scale and misses "
+        "small lights in smaller frames; larger frames are never enlarged; at most detection.imgsz is used; 0 = off"
+    )
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")
     rows: float = param(
         0.8, "top fraction of each frame the detector sees: lights and signs stand above the road (in the CARLA "
@@ -217,6 +222,8 @@ class PipelineConfig:
             raise ConfigError(f"detection.imgsz must be a multiple of 32 and >= 32, got {self.detection.imgsz}")
         if not 0.0 < self.detection.nms_iou <= 1.0:
             raise ConfigError(f"detection.nms_iou must lie in (0, 1], got {self.detection.nms_iou}")
+        if self.detection.min_imgsz < 0:
+            raise ConfigError(f"detection.min_imgsz must be >= 0 (0 = off), got {self.detection.min_imgsz}")
         if self.detection.lamp_look_windows < 0:
             raise ConfigError("detection.lamp_look_windows must be >= 0 (0 = off), got "
                               f"{self.detection.lamp_look_windows}")

@@ -91,7 +91,7 @@ class Pipeline:
             by_session.setdefault(id(detector), (detector, []))[1].extend(second[family])
         floors = {**det.light_conf, **det.sign_conf}
         stages = {key: detection_stage(d, cls, floors, det.nms_iou, det.lamp_look_windows, det.lamp_look_zoom,
-                                       det.lamp_look_rows)
+                                       det.lamp_look_rows, min_side=min(det.min_imgsz, det.imgsz))
                   for key, (d, cls) in by_session.items()}
         return {family: stages[id(d)] for family, d in detectors.items()}
 

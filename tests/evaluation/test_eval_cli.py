@@ -78,6 +78,7 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     for heading in ("### Models (Table I)", "#### Per class", "#### By object height", "#### Light state confusion",
                     "#### Latency", "#### Targets"):
         assert heading in text
+    assert "* small frames: enlarged to a longest side of 640 px first" in text  # the config's, at most --imgsz
     res = json.loads(out.read_text())
     assert res["dataset"]["images"] == 3 and res["settings"]["classifiers"] == []  # the labels are the detector's
     assert res["settings"]["lamp_look_windows"] == 0
@@ -116,6 +117,7 @@ def test_the_crop_classifier_flags_speak_the_configs_words(labelled, capsys, fla
     assert [Path(c).name for c in res["settings"]["classifiers"]] == expected
     assert res["settings"]["lamp_look_windows"] == 8  # the config's second look
     assert res["settings"]["rows"] == 0.8 and res["settings"]["lamp_look_rows"] == 0.65
+    assert res["settings"]["min_imgsz"] == 640  # the config's enlargement of small frames (at most --imgsz 640)
 
 
 @needs_model
@@ -151,6 +153,7 @@ def test_two_models_give_two_rows_and_json_to_stdout(labelled, capsys):
     (["--data", "{data}", "--conf", "2", "--model", "{data}"], "--conf must lie in"),
     (["--data", "{data}", "--lamp-look-windows", "-1", "--model", "{data}"], "--lamp-look-windows must be >= 0"),
     (["--data", "{data}", "--rows", "0", "--model", "{data}"], "--rows must lie in (0, 1]"),
+    (["--data", "{data}", "--min-imgsz", "-1", "--model", "{data}"], "--min-imgsz must be >= 0"),
 ])
 def test_usage_errors_exit_2(tmp_path, capsys, args, message):
     data = tmp_path / "data.yaml"

@@ -6,27 +6,32 @@ from __future__ import annotations
 from typing import Mapping, Sequence
 
 from tls_assist.detection.crop_classifier import CropClassifier, TwoStageDetector
+from tls_assist.detection.enlarge import EnlargingDetector
 from tls_assist.detection.lamp_look import LampLookDetector
 from tls_assist.types import LIGHT_STATES
 
 
 def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Mapping[str, float], nms_iou: float,
                     lamp_look_windows: int = 0, lamp_look_zoom: float = 1.5, lamp_look_rows: float = 1.0,
-                    cover_floors: Mapping[str, float] | None = None):
+                    cover_floors: Mapping[str, float] | None = None, *, min_side: int = 0):
     """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower), then the second look
     at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then the crop classifiers holding
-    each class to ``floors``. ``cover_floors`` (default ``floors``): see :class:`LampLookDetector`."""
+    each class to ``floors``; all of it on frames enlarged to a longest side of ``min_side`` when smaller
+    (:class:`EnlargingDetector`; 0 = never). ``cover_floors`` (default ``floors``): see
+    :class:`LampLookDetector`."""
     if lamp_look_windows > 0 and any(c in LIGHT_STATES for c in detector.class_names):
         detector = LampLookDetector(detector, lamp_look_windows, lamp_look_zoom, lamp_look_rows,
                                     floors if cover_floors is None else cover_floors)
     if classifiers:
         detector = TwoStageDetector(detector, classifiers, floors, nms_iou)
+    if min_side > 0:
+        detector = EnlargingDetector(detector, min_side)
     return detector
 
 
 def layers(detector) -> list:
-    """The layers of a detection stage, outermost first: e.g. TwoStageDetector, LampLookDetector, OnnxDetector
-    (every wrapper keeps what it wraps in ``inner``)."""
+    """The layers of a detection stage, outermost first: e.g. EnlargingDetector, TwoStageDetector,
+    LampLookDetector, OnnxDetector (every wrapper keeps what it wraps in ``inner``)."""
     out = [detector]
     while "inner" in vars(out[-1]):
         out.append(vars(out[-1])["inner"])

@@ -33,6 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ONNX model (repeatable; default: detection.light_model of the config = the shipped model)")
     p.add_argument("--config", metavar="FILE", help="tls-assist YAML config: thresholds, imgsz, nms_iou, threads")
     p.add_argument("--imgsz", type=int, help="detector input size (default: detection.imgsz of the config)")
+    p.add_argument("--min-imgsz", type=int, metavar="PX",
+                   help="frames whose longest side is shorter are enlarged to it first, 0 = never (default: "
+                        "detection.min_imgsz of the config)")
     p.add_argument("--conf", type=float, help="one operating confidence for every class (default: the config's "
                                                "light_conf / sign_conf)")
     p.add_argument("--nms-iou", type=float, help="NMS IoU (default: detection.nms_iou of the config)")
@@ -99,6 +102,9 @@ def run(args: argparse.Namespace) -> int:
     imgsz = args.imgsz if args.imgsz is not None else det.imgsz
     if imgsz < 32 or imgsz % 32:
         raise InputError(f"--imgsz must be a multiple of 32 and >= 32, got {imgsz}")
+    min_imgsz = args.min_imgsz if args.min_imgsz is not None else det.min_imgsz
+    if min_imgsz < 0:
+        raise InputError(f"--min-imgsz must be >= 0 (0 = never enlarge), got {min_imgsz}")
     if args.conf is not None and not 0.0 <= args.conf <= 1.0:
         raise InputError(f"--conf must lie in [0, 1], got {args.conf}")
     if args.latency_runs < 0 or args.limit is not None and args.limit < 1:
@@ -118,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
     settings = EvalSettings(
         thresholds=operating_thresholds(det.light_conf, det.sign_conf, args.conf),
         imgsz=imgsz,
+        min_imgsz=min(min_imgsz, imgsz),  # the detector would shrink anything larger back to imgsz
         nms_iou=args.nms_iou if args.nms_iou is not None else det.nms_iou,
         threads=args.threads or [det.threads],
         min_conf=args.min_conf,
