@@ -157,6 +157,7 @@ def test_replay_records_are_validated(record, message_part):
 @pytest.mark.parametrize("overrides, classifiers, stop_proposal, red_proposal", [
     ({}, ["light_classifier.onnx", "sign_classifier.onnx"], 0.0625, 0.0625),
     ({"detection.light_classifier": "none"}, ["sign_classifier.onnx"], 0.0625, 0.25),
+    ({"detection.min_imgsz": 640}, ["light_classifier.onnx", "sign_classifier.onnx"], 0.0625, 0.0625),
 ])
 def test_shipped_pipeline_wraps_the_fused_model_in_its_crop_classifiers(overrides, classifiers, stop_proposal,
                                                                          red_proposal):
@@ -164,9 +165,11 @@ def test_shipped_pipeline_wraps_the_fused_model_in_its_crop_classifiers(override
     from tls_assist.types import ALL_CLASSES
 
     pipeline = Pipeline.from_config(None, **overrides)
-    lights, enlarging = pipeline.detectors["lights"], pipeline.detectors["signs"]
-    assert lights is enlarging and isinstance(enlarging, EnlargingDetector) and enlarging.min_side == 640
-    signs = enlarging.inner  # small frames are enlarged before every other layer
+    lights, signs = pipeline.detectors["lights"], pipeline.detectors["signs"]
+    assert lights is signs
+    if "detection.min_imgsz" in overrides:  # small frames are enlarged before every other layer
+        assert isinstance(signs, EnlargingDetector) and signs.min_side == 640
+        signs = signs.inner
     assert isinstance(signs, TwoStageDetector)
     assert [c.path.name for c in signs.classifiers] == classifiers
     assert isinstance(signs.inner, LampLookDetector)  # the second look sits between session and classifiers

@@ -115,9 +115,10 @@ class DetectionConfig:
     threads: int = param(0, "CPU threads of the inference session; 0 lets the backend choose")
     imgsz: int = param(1280, "longest side of the detector input in pixels (letterboxed, stride 32)")
     min_imgsz: int = param(
-        640, "frames whose longest side is shorter are enlarged to it before the detection stage (boxes come "
-        "back in the frame's pixels): the detector was trained on 640-wide frames at their own scale and misses "
-        "small lights in smaller frames; larger frames are never enlarged; at most detection.imgsz is used; 0 = off"
+        0, "frames whose longest side is shorter are enlarged to it before the detection stage (boxes come back "
+        "in the frame's pixels); 640 (the training frames' width) helps small street scenes but hurts images an "
+        "object fills (a sign photo: the object grows past the sizes trained on); larger frames are never "
+        "enlarged; at most detection.imgsz is used; 0 = off"
     )
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")
     rows: float = param(

@@ -64,8 +64,8 @@ detection:
   threads: 0
   # longest side of the detector input in pixels (letterboxed, stride 32)
   imgsz: 1280
-  # frames whose longest side is shorter are enlarged to it before the detection stage (boxes come back in the frame's pixels): the detector was trained on 640-wide frames at their own scale and misses small lights in smaller frames; larger frames are never enlarged; at most detection.imgsz is used; 0 = off
-  min_imgsz: 640
+  # frames whose longest side is shorter are enlarged to it before the detection stage (boxes come back in the frame's pixels); 640 (the training frames' width) helps small street scenes but hurts images an object fills (a sign photo: the object grows past the sizes trained on); larger frames are never enlarged; at most detection.imgsz is used; 0 = off
+  min_imgsz: 0
   # IoU above which two boxes of one class are the same object
   nms_iou: 0.5
   # top fraction of each frame the detector sees: lights and signs stand above the road (in the CARLA training frames 99 % of them end above 0.55 of the height); below lie road and bonnet

@@ -78,7 +78,7 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     for heading in ("### Models (Table I)", "#### Per class", "#### By object height", "#### Light state confusion",
                     "#### Latency", "#### Targets"):
         assert heading in text
-    assert "* small frames: enlarged to a longest side of 640 px first" in text  # the config's, at most --imgsz
+    assert "* small frames: seen as they are" in text  # the config's detection.min_imgsz 0
     res = json.loads(out.read_text())
     assert res["dataset"]["images"] == 3 and res["settings"]["classifiers"] == []  # the labels are the detector's
     assert res["settings"]["lamp_look_windows"] == 0
@@ -117,7 +117,7 @@ def test_the_crop_classifier_flags_speak_the_configs_words(labelled, capsys, fla
     assert [Path(c).name for c in res["settings"]["classifiers"]] == expected
     assert res["settings"]["lamp_look_windows"] == 8  # the config's second look
     assert res["settings"]["rows"] == 0.8 and res["settings"]["lamp_look_rows"] == 0.65
-    assert res["settings"]["min_imgsz"] == 640  # the config's enlargement of small frames (at most --imgsz 640)
+    assert res["settings"]["min_imgsz"] == 0  # the config's: small frames are not enlarged
 
 
 @needs_model

@@ -1,12 +1,13 @@
-"""Small frames enlarged to the scale the detector was trained at.
+"""Small street scenes enlarged to the scale the detector was trained at (``detection.min_imgsz``, off by default).
 
 The detector never enlarges a frame by itself (``plan_letterbox``: upscaling a 640-wide frame to 1280 costs 4x
 and, measured on the held-out town, loses more large lights than it gains small ones). But it was trained on
-tiles of 640-wide CARLA frames at their own scale, and in frames smaller than that it misses what it finds once
-the frame is enlarged back: on the held-out frames at half size, enlarged 2x before the stage, lights of 15 px or
-more went from 82 to 89 of 91 found and 10-15 px from 2 to 5 of 10. This layer enlarges frames whose longest side
-is under ``min_side`` to it before everything else of the stage (the second look and the crop classifiers see the
-enlarged frame too) and hands the boxes back in the frame's own pixels.
+tiles of 640-wide CARLA frames at their own scale, and in street scenes smaller than that it misses what it finds
+once the frame is enlarged back (held-out frames at half size, enlarged 2x: lights of 15 px or more 0.912 ->
+0.978 recall). This layer enlarges frames whose longest side is under ``min_side`` to it before everything else
+of the stage (the second look and the crop classifiers see the enlarged frame too) and hands the boxes back in
+the frame's own pixels. It is off by default: an image that one object fills (a photo of a sign) is enlarged
+past every object size trained on, and the object is lost (GTSRB crops: 1489 -> 372 of 1600 read right).
 """
 
 from __future__ import annotations
