@@ -147,3 +147,24 @@ def test_rotate_hue_turns_colours_about_the_grey_axis(angle, rgb, expected):
     x = torch.tensor(rgb, dtype=torch.float32)[None, :, None, None].repeat(1, 1, 2, 2)
     out = rotate_hue(x, torch.tensor([angle]))
     assert torch.allclose(out[0, :, 0, 0], torch.tensor(expected), atol=1e-5)
+
+
+class SignOnALight:
+    """A detector proposing a sign on the labelled light's lamp and one far from every label."""
+
+    def detect(self, image):
+        return [Detection("speed_30", 0.4, (316, 76, 326, 90)), Detection("stop", 0.3, (5, 5, 25, 25))]
+
+
+@pytest.mark.parametrize("asked, on_light", [(0, None), (1, 1), (4, 4)])
+def test_sign_proposals_on_a_light_become_backgrounds_when_asked(tmp_path, asked, on_light):
+    # a red light at x 315..327, y 70..100 and a yield sign far from it, in a 640 x 380 frame
+    images, labels = one_image_dataset(
+        tmp_path, np.full((380, 640, 3), 90, np.uint8),
+        f"{ALL_CLASSES.index('red')} {321 / 640} {85 / 380} {12 / 640} {30 / 380}\n"
+        f"{ALL_CLASSES.index('yield')} {500 / 640} {200 / 380} {30 / 640} {30 / 380}\n")
+    _, y, counts = collect_crops(images, labels, CLASSES, SignOnALight(), np.random.default_rng(0), copies=1,
+                                 jitter=0.1, random_backgrounds=0, other_family_proposals=asked)
+    assert counts["hard_negative"] == 1  # the far proposal, whatever is asked
+    assert counts.get("other_family_proposal") == on_light
+    assert (y == CLASSES.index("background")).sum() == 1 + 1 + (on_light or 0)  # the light, the far one, these

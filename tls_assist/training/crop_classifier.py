@@ -12,7 +12,9 @@ held-out town with held-out GTSRB tracks for the report), all cut by the same ``
 * every labelled object of the family, several times with the box jittered as much as the detector's boxes are
   off;
 * ``background``: the detector's own false alarms of the family on those images (hard negatives: red patches,
-  windows, tail lights), the labelled objects of the other family, random boxes away from any object, and
+  windows, tail lights), with ``other_family_proposals`` > 0 also its proposals of the family on an object of
+  the other family (a sign proposed on a traffic light's lit lamp: on the held-out town 3 of the shipped
+  stage's 9 sign false alarms), the labelled objects of the other family, random boxes away from any object, and
   (lights, ``colour_spots_per_image``) head-shaped boxes around lamp-coloured spots that are not a labelled
   light (:mod:`tls_assist.training.negatives`): tail lights, windows, hydrants, sign rims, and
   (``windows_per_image``) windows painted into the image, a framed grid of bright panes in any hue. The
@@ -59,7 +61,7 @@ REAL_COPIES = 2  # each real photo twice (once jittered): ~1/3 of the light posi
 RECIPE = {"crop_size": CROP_SIZE, "context": CONTEXT, "jitter": JITTER, "positive_copies": POSITIVE_COPIES,
           "epochs": 14, "batch": 128, "lr": 2e-3, "weight_decay": 1e-4, "hard_negative_conf": 0.05,
           "random_backgrounds_per_image": 1, "colour_spots_per_image": 0, "windows_per_image": 0,
-          "background_hue_rotation": 0.0}
+          "background_hue_rotation": 0.0, "other_family_proposals": 0}
 
 
 def _read_labels(path: Path, w: int, h: int) -> list[tuple[str, tuple[float, float, float, float]]]:
@@ -79,10 +81,12 @@ def _jitter(box, rng: np.random.Generator, amount: float):
 
 def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], detector, rng: np.random.Generator,
                   copies: int, jitter: float, colour_spots: int = 0, windows: int = 0,
-                  random_backgrounds: int = RECIPE["random_backgrounds_per_image"]
+                  random_backgrounds: int = RECIPE["random_backgrounds_per_image"],
+                  other_family_proposals: int = RECIPE["other_family_proposals"]
                   ) -> tuple[np.ndarray, np.ndarray, dict]:
     """(N, 3, S, S) float16 crops, (N,) indices into ``classes`` (whose last entry is ``background``), and
-    counts of where they came from."""
+    counts of where they came from. ``other_family_proposals``: background crops (the first as proposed, the
+    rest jittered) per detector proposal of the family that lies on an object of the other family only."""
     family = set(classes) - {BACKGROUND}
     background = list(classes).index(BACKGROUND)
     crops, labels = [], []
@@ -91,6 +95,8 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
         counts["colour_spot"] = 0
     if windows:
         counts["window"] = 0
+    if other_family_proposals:
+        counts["other_family_proposal"] = 0
     files = sorted(p for p in images_dir.iterdir() if p.suffix.lower() in (".jpg", ".png"))
     if not files:
         raise ModelError(f"no images in {images_dir}")
@@ -116,10 +122,17 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
             counts["other_family"] += 1
         if detector is not None:
             for d in detector.detect(image):
-                if d.cls in family and all(iou(d.box, b) < 0.2 for _, b in gt):
+                if d.cls not in family:
+                    continue
+                if all(iou(d.box, b) < 0.2 for _, b in gt):
                     boxes.append(d.box)
                     cls.append(background)
                     counts["hard_negative"] += 1
+                elif other_family_proposals and all(iou(d.box, b) < 0.2 for c, b in gt if c in family):
+                    for k in range(other_family_proposals):
+                        boxes.append(d.box if k == 0 else _jitter(d.box, rng, jitter))
+                        cls.append(background)
+                        counts["other_family_proposal"] += 1
         for _ in range(random_backgrounds):
             side = float(rng.uniform(10, min(80, h / 2, w / 2)))
             x, y = float(rng.uniform(0, w - side)), float(rng.uniform(0, h - side))
@@ -330,6 +343,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--background-hue", type=float, default=RECIPE["background_hue_rotation"],
                     help="lights only: share of background crops whose hue is turned at random in training "
                          f"(default {RECIPE['background_hue_rotation']})")
+    ap.add_argument("--other-family-proposals", type=int, default=RECIPE["other_family_proposals"],
+                    help="background crops per detector proposal of the family on an object of the other family "
+                         "only, e.g. a sign proposed on a traffic light's lamp (the first as proposed, the rest "
+                         f"jittered; default {RECIPE['other_family_proposals']} = such proposals are left out)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, default=RECIPE["epochs"])
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -363,7 +380,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return collect_crops(a.dataset / "images" / split, a.dataset / "labels" / split, classes, detector, rng,
                              POSITIVE_COPIES if train else 1, JITTER if train else 0.0, spots if train else 0,
                              windows if train else 0,
-                             a.random_backgrounds if train else RECIPE["random_backgrounds_per_image"])
+                             a.random_backgrounds if train else RECIPE["random_backgrounds_per_image"],
+                             a.other_family_proposals if train else min(1, a.other_family_proposals))
 
     data = {s: crops_of(s) for s in ("train", "val")}
     real = a.family == "lights" and a.real_crops != "none"
@@ -383,6 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 COLOUR_AUGMENT[a.family], log=lambda m: print(m, flush=True), background_hue=background_hue)
     report = {"recipe": {**RECIPE, "family": a.family, "epochs": a.epochs, "colour_spots_per_image": spots,
                          "windows_per_image": windows, "random_backgrounds_per_image": a.random_backgrounds,
+                         "other_family_proposals": a.other_family_proposals,
                          "background_hue_rotation": background_hue, "seed": a.seed, "classes": list(classes),
                          "colour_augment": COLOUR_AUGMENT[a.family], "dataset": str(a.dataset),
                          "detector": str(a.detector), "real_crops": a.real_crops if real else "none",
