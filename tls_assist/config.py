@@ -114,6 +114,11 @@ class DetectionConfig:
     )
     threads: int = param(0, "CPU threads of the inference session; 0 lets the backend choose")
     imgsz: int = param(1280, "longest side of the detector input in pixels (letterboxed, stride 32)")
+    coarse_factor: int = param(
+        8, "a second pass over the frame shrunk this many times more than the first finds objects too large for "
+        "it (over ~200 px tall at the first pass's scale, e.g. in a photo taken at a crossing); its large "
+        "detections join the first pass's; 0 = off"
+    )
     min_imgsz: int = param(
         0, "frames whose longest side is shorter are enlarged to it before the detection stage (boxes come back "
         "in the frame's pixels); 640 (the training frames' width) helps small street scenes but hurts images an "
@@ -223,6 +228,8 @@ class PipelineConfig:
             raise ConfigError(f"detection.imgsz must be a multiple of 32 and >= 32, got {self.detection.imgsz}")
         if not 0.0 < self.detection.nms_iou <= 1.0:
             raise ConfigError(f"detection.nms_iou must lie in (0, 1], got {self.detection.nms_iou}")
+        if self.detection.coarse_factor < 0:
+            raise ConfigError(f"detection.coarse_factor must be >= 0 (0 = off), got {self.detection.coarse_factor}")
         if self.detection.min_imgsz < 0:
             raise ConfigError(f"detection.min_imgsz must be >= 0 (0 = off), got {self.detection.min_imgsz}")
         if self.detection.lamp_look_windows < 0:

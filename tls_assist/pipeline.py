@@ -91,7 +91,8 @@ class Pipeline:
             by_session.setdefault(id(detector), (detector, []))[1].extend(second[family])
         floors = {**det.light_conf, **det.sign_conf}
         stages = {key: detection_stage(d, cls, floors, det.nms_iou, det.lamp_look_windows, det.lamp_look_zoom,
-                                       det.lamp_look_rows, min_side=min(det.min_imgsz, det.imgsz))
+                                       det.lamp_look_rows, min_side=min(det.min_imgsz, det.imgsz),
+                                       coarse_factor=det.coarse_factor)
                   for key, (d, cls) in by_session.items()}
         return {family: stages[id(d)] for family, d in detectors.items()}
 
@@ -197,8 +198,8 @@ class Pipeline:
         clock.lap("message")
         clock.timings["total"] = sum(clock.timings.values())
         return FrameResult(frame=frame, source=source, light=light, light_raw=light_raw, sign=sign, message=message,
-                           light_message=light_message, sign_message=sign_message, detections=kept, counted=counted, view=view, image_size=tuple(image_size),
-                           timings_ms=clock.timings, reasons=reasons)
+                           light_message=light_message, sign_message=sign_message, detections=kept, counted=counted,
+                           view=view, image_size=tuple(image_size), timings_ms=clock.timings, reasons=reasons)
 
     def _passes_threshold(self, detection: Detection) -> bool:
         det = self.config.detection

@@ -72,13 +72,14 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     rc = main(["--data", str(data), "--model", str(MODEL), "--imgsz", "640", "--conf", repr(t),
                "--latency-runs", "2", "--latency-warmup", "1", "--json", str(out), "--no-progress",
                "--contact-sheets", str(tmp_path / "sheets"), "--sign-classifier", "none", "--light-classifier", "none",
-               "--lamp-look-windows", "0", "--rows", "1"])  # the labels are the detector's first pass, whole frame
+               "--lamp-look-windows", "0", "--coarse-factor", "0", "--rows", "1"])  # the first pass, whole frame
     assert rc == 0
     text = capsys.readouterr().out
     for heading in ("### Models (Table I)", "#### Per class", "#### By object height", "#### Light state confusion",
                     "#### Latency", "#### Targets"):
         assert heading in text
     assert "* small frames: seen as they are" in text  # the config's detection.min_imgsz 0
+    assert "* coarse pass for large objects: off" in text
     res = json.loads(out.read_text())
     assert res["dataset"]["images"] == 3 and res["settings"]["classifiers"] == []  # the labels are the detector's
     assert res["settings"]["lamp_look_windows"] == 0
@@ -118,6 +119,7 @@ def test_the_crop_classifier_flags_speak_the_configs_words(labelled, capsys, fla
     assert res["settings"]["lamp_look_windows"] == 8  # the config's second look
     assert res["settings"]["rows"] == 0.8 and res["settings"]["lamp_look_rows"] == 0.65
     assert res["settings"]["min_imgsz"] == 0  # the config's: small frames are not enlarged
+    assert res["settings"]["coarse_factor"] == 8  # the config's coarse pass for large objects
 
 
 @needs_model
@@ -154,6 +156,7 @@ def test_two_models_give_two_rows_and_json_to_stdout(labelled, capsys):
     (["--data", "{data}", "--lamp-look-windows", "-1", "--model", "{data}"], "--lamp-look-windows must be >= 0"),
     (["--data", "{data}", "--rows", "0", "--model", "{data}"], "--rows must lie in (0, 1]"),
     (["--data", "{data}", "--min-imgsz", "-1", "--model", "{data}"], "--min-imgsz must be >= 0"),
+    (["--data", "{data}", "--coarse-factor", "-1", "--model", "{data}"], "--coarse-factor must be >= 0"),
 ])
 def test_usage_errors_exit_2(tmp_path, capsys, args, message):
     data = tmp_path / "data.yaml"

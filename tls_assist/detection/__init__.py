@@ -1,13 +1,14 @@
-"""Detection stage: one detector interface, an ONNX Runtime backend for Ultralytics-format YOLO models, a second
-look at lit lamps the detector did not propose, the crop classifiers that re-label its detections, and small
-frames enlarged to the detector's training scale."""
+"""Detection stage: one detector interface, an ONNX Runtime backend for Ultralytics-format YOLO models, a coarse
+pass for objects too large for it, a second look at lit lamps it did not propose, the crop classifiers that
+re-label its detections, and small frames enlarged to the detector's training scale."""
 
 from tls_assist.detection.base import Detector
+from tls_assist.detection.coarse_pass import CoarsePassDetector
 from tls_assist.detection.crop_classifier import CropClassifier, TwoStageDetector
 from tls_assist.detection.enlarge import EnlargingDetector
 from tls_assist.detection.lamp_look import LampLookDetector
 from tls_assist.detection.onnx_detector import OnnxDetector
 from tls_assist.detection.stage import detection_stage, layer, layers
 
-__all__ = ["CropClassifier", "Detector", "EnlargingDetector", "LampLookDetector", "OnnxDetector", "TwoStageDetector",
-           "detection_stage", "layer", "layers"]
+__all__ = ["CoarsePassDetector", "CropClassifier", "Detector", "EnlargingDetector", "LampLookDetector", "OnnxDetector",
+           "TwoStageDetector", "detection_stage", "layer", "layers"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Mapping, Sequence
 
+from tls_assist.detection.coarse_pass import CoarsePassDetector
 from tls_assist.detection.crop_classifier import CropClassifier, TwoStageDetector
 from tls_assist.detection.enlarge import EnlargingDetector
 from tls_assist.detection.lamp_look import LampLookDetector
@@ -13,12 +14,15 @@ from tls_assist.types import LIGHT_STATES
 
 def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Mapping[str, float], nms_iou: float,
                     lamp_look_windows: int = 0, lamp_look_zoom: float = 1.5, lamp_look_rows: float = 1.0,
-                    cover_floors: Mapping[str, float] | None = None, *, min_side: int = 0):
-    """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower), then the second look
+                    cover_floors: Mapping[str, float] | None = None, *, min_side: int = 0, coarse_factor: int = 0):
+    """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower) with its coarse pass
+    for objects too large for it (``coarse_factor`` > 1, :class:`CoarsePassDetector`), then the second look
     at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then the crop classifiers holding
     each class to ``floors``; all of it on frames enlarged to a longest side of ``min_side`` when smaller
     (:class:`EnlargingDetector`; 0 = never). ``cover_floors`` (default ``floors``): see
     :class:`LampLookDetector`."""
+    if coarse_factor > 1:
+        detector = CoarsePassDetector(detector, coarse_factor)
     if lamp_look_windows > 0 and any(c in LIGHT_STATES for c in detector.class_names):
         detector = LampLookDetector(detector, lamp_look_windows, lamp_look_zoom, lamp_look_rows,
                                     floors if cover_floors is None else cover_floors)
@@ -31,7 +35,7 @@ def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Map
 
 def layers(detector) -> list:
     """The layers of a detection stage, outermost first: e.g. EnlargingDetector, TwoStageDetector,
-    LampLookDetector, OnnxDetector (every wrapper keeps what it wraps in ``inner``)."""
+    LampLookDetector, CoarsePassDetector, OnnxDetector (every wrapper keeps what it wraps in ``inner``)."""
     out = [detector]
     while "inner" in vars(out[-1]):
         out.append(vars(out[-1])["inner"])

@@ -33,6 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ONNX model (repeatable; default: detection.light_model of the config = the shipped model)")
     p.add_argument("--config", metavar="FILE", help="tls-assist YAML config: thresholds, imgsz, nms_iou, threads")
     p.add_argument("--imgsz", type=int, help="detector input size (default: detection.imgsz of the config)")
+    p.add_argument("--coarse-factor", type=int, metavar="N",
+                   help="coarse pass over the frame shrunk N times more, for objects too large for the first, "
+                        "0 = off (default: detection.coarse_factor of the config)")
     p.add_argument("--min-imgsz", type=int, metavar="PX",
                    help="frames whose longest side is shorter are enlarged to it first, 0 = never (default: "
                         "detection.min_imgsz of the config)")
@@ -105,6 +108,9 @@ def run(args: argparse.Namespace) -> int:
     min_imgsz = args.min_imgsz if args.min_imgsz is not None else det.min_imgsz
     if min_imgsz < 0:
         raise InputError(f"--min-imgsz must be >= 0 (0 = never enlarge), got {min_imgsz}")
+    coarse_factor = args.coarse_factor if args.coarse_factor is not None else det.coarse_factor
+    if coarse_factor < 0:
+        raise InputError(f"--coarse-factor must be >= 0 (0 = off), got {coarse_factor}")
     if args.conf is not None and not 0.0 <= args.conf <= 1.0:
         raise InputError(f"--conf must lie in [0, 1], got {args.conf}")
     if args.latency_runs < 0 or args.limit is not None and args.limit < 1:
@@ -125,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
         thresholds=operating_thresholds(det.light_conf, det.sign_conf, args.conf),
         imgsz=imgsz,
         min_imgsz=min(min_imgsz, imgsz),  # the detector would shrink anything larger back to imgsz
+        coarse_factor=coarse_factor,
         nms_iou=args.nms_iou if args.nms_iou is not None else det.nms_iou,
         threads=args.threads or [det.threads],
         min_conf=args.min_conf,

@@ -181,9 +181,10 @@ def available_backends() -> tuple[list[str], list[str]]:
 
 def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float, threads: int,
                   backend: str = "onnxruntime-cpu", classifiers: Sequence[str] = (),
-                  lamp_look: tuple[int, float, float] = (0, 1.5, 1.0), rows: float = 1.0, min_side: int = 0):
+                  lamp_look: tuple[int, float, float] = (0, 1.5, 1.0), rows: float = 1.0, min_side: int = 0, coarse_factor: int = 0):
     """The detection stage as the pipeline builds it: ``rows`` = ``detection.rows``, ``lamp_look`` = (windows,
-    zoom, rows) of the second look, ``min_side`` = ``detection.min_imgsz``."""
+    zoom, rows) of the second look, ``min_side`` = ``detection.min_imgsz``, ``coarse_factor`` =
+    ``detection.coarse_factor``."""
     from tls_assist.detection import CropClassifier, OnnxDetector, detection_stage
     from tls_assist.detection.crop_classifier import proposal_thresholds
 
@@ -198,7 +199,7 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
                        threads=threads, backend=engine, provider=provider, rows=rows)
     if engine == "onnxruntime" and det.provider != provider:
         raise RuntimeError("onnxruntime fell back to the CPU")
-    return detection_stage(det, second, thresholds, nms_iou, *lamp_look, min_side=min_side)
+    return detection_stage(det, second, thresholds, nms_iou, *lamp_look, min_side=min_side, coarse_factor=coarse_factor)
 
 
 def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -> np.ndarray:
@@ -216,7 +217,7 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
                     inputs: Mapping[str, np.ndarray], threads: Sequence[int] = (0,), runs: int = 30,
                     warmup: int = 5, backends: Sequence[str] | None = None,
                     classifiers: Sequence[str] = (), lamp_look: tuple[int, float, float] = (0, 1.5, 1.0),
-                    rows: float = 1.0, min_side: int = 0) -> dict[str, Any]:
+                    rows: float = 1.0, min_side: int = 0, coarse_factor: int = 0) -> dict[str, Any]:
     """Rows {backend, threads, input, median_ms, p95_ms, ...} for each backend x thread setting x input."""
     if backends is None:
         backends, notes = available_backends()
@@ -228,7 +229,7 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
         for n_threads in (threads if backend != "onnxruntime-cuda" else threads[:1]):
             try:
                 det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, lamp_look,
-                                    rows, min_side)
+                                    rows, min_side, coarse_factor)
             except Exception as exc:  # a backend that cannot load the model is a note, not a failure
                 notes.append(f"{backend} (threads {n_threads}) skipped: {exc}")
                 break

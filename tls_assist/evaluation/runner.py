@@ -26,6 +26,7 @@ class EvalSettings:
     thresholds: dict[str, float]  # operating confidence per class
     imgsz: int = 1280
     min_imgsz: int = 0  # frames with a shorter longest side are enlarged to it first (detection.min_imgsz; 0 = never)
+    coarse_factor: int = 0  # the coarse pass for objects too large for the first (detection.coarse_factor; 0 = off)
     nms_iou: float = 0.5
     threads: list[int] = field(default_factory=lambda: [0])
     min_conf: float = EVAL_MIN_CONF
@@ -43,7 +44,8 @@ class EvalSettings:
     lamp_look_rows: float = 1.0
 
     def to_json(self) -> dict[str, Any]:
-        return {"thresholds": self.thresholds, "imgsz": self.imgsz, "min_imgsz": self.min_imgsz, "nms_iou": self.nms_iou,
+        return {"thresholds": self.thresholds, "imgsz": self.imgsz, "min_imgsz": self.min_imgsz,
+                "coarse_factor": self.coarse_factor, "nms_iou": self.nms_iou,
                 "threads": self.threads, "min_conf": self.min_conf, "max_det": self.max_det,
                 "ap_method": self.ap_method, "latency_runs": self.latency_runs,
                 "latency_warmup": self.latency_warmup, "limit": self.limit,
@@ -90,7 +92,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
     # the second look decides what is covered at the operating thresholds, not at `low`
     detector = detection_stage(session, classifiers, low, settings.nms_iou, settings.lamp_look_windows,
                                settings.lamp_look_zoom, settings.lamp_look_rows, operating,
-                               min_side=settings.min_imgsz)
+                               min_side=settings.min_imgsz, coarse_factor=settings.coarse_factor)
     cmap = map_classes(dataset, classes)
     images, first, sizes = predict(detector, dataset, cmap.to_model, settings.max_det, settings.limit,
                                    settings.progress)
@@ -115,7 +117,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
                                       classifiers=settings.classifiers,
                                       lamp_look=(settings.lamp_look_windows, settings.lamp_look_zoom,
                                                  settings.lamp_look_rows), rows=settings.rows,
-                                      min_side=settings.min_imgsz)
+                                      min_side=settings.min_imgsz, coarse_factor=settings.coarse_factor)
     panorama = [r for r in latency["rows"] if r["backend"] == "onnxruntime-cpu" and r["input"] == "720x1280"]
     pano_ms = panorama[0]["median_ms"] if panorama else None
     targets = check_targets(report, pano_ms)

@@ -147,6 +147,8 @@ def render(results: Mapping[str, Any]) -> str:
         *(f"* {n}" for n in ds.get("notes", [])),
         "* second stage: " + (", ".join(f"`{Path(c).name}`" for c in s.get("classifiers", [])) or "none (detector only)"),
         f"* the detector sees the top {s.get('rows', 1.0)} of each frame",
+        "* coarse pass for large objects: " + (f"the frame shrunk {s['coarse_factor']}x more"
+                                               if s.get("coarse_factor", 0) > 1 else "off"),
         "* small frames: " + (f"enlarged to a longest side of {s['min_imgsz']} px first" if s.get("min_imgsz")
                               else "seen as they are"),
         "* second look at lit lamps: " + (f"up to {s['lamp_look_windows']} windows per frame, enlarged "
