@@ -296,6 +296,11 @@ def test_sessions_share_the_loaded_model(monkeypatch):
         def detect_windows(self, image, corners, size, side):  # the second look finds nothing more
             return []
 
+        imgsz, fixed_hw = 1280, None  # what the coarse pass asks of a session
+
+        def seen_height(self, height):
+            return height
+
     classifiers = []
 
     class FakeCrop:
