@@ -13,6 +13,7 @@ from tls_assist.config import DEFAULT_MODEL
 from tls_assist.detection import CoarsePassDetector, OnnxDetector, detection_stage, layers
 from tls_assist.detection.coarse_pass import LARGE_PX
 from tls_assist.detection.lamp_look import LampLookDetector
+from tls_assist.detection.yolo_decode import plan_letterbox
 from tls_assist.training.dataset import default_data_root
 from tls_assist.types import ALL_CLASSES, Detection
 
@@ -30,6 +31,9 @@ class Session:
 
     def seen_height(self, height):
         return height
+
+    def plan(self, hw):
+        return plan_letterbox(hw, self.imgsz, self.fixed_hw)
 
     def detect(self, image):
         self.seen.append(image.shape[:2])

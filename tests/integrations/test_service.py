@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from integration_helpers import always, example_paths, light, rig_views, running_service, sign, ScriptedDetector
+from tls_assist.detection.yolo_decode import plan_letterbox
 from tls_assist.integrations.client import Notice, ServiceError, TlsAssistClient, encode_frame, parse_address
 from tls_assist.integrations.service import serve_main
 
@@ -296,10 +297,13 @@ def test_sessions_share_the_loaded_model(monkeypatch):
         def detect_windows(self, image, corners, size, side):  # the second look finds nothing more
             return []
 
-        imgsz, fixed_hw = 1280, None  # what the coarse pass asks of a session
+        fixed_hw = None  # what the coarse pass asks of a session: input shape, rows seen, letterbox
 
         def seen_height(self, height):
             return height
+
+        def plan(self, hw):
+            return plan_letterbox(hw, 1280, None)
 
     classifiers = []
 

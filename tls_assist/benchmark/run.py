@@ -38,7 +38,7 @@ from tls_assist.benchmark.stats import summary
 from tls_assist.config import DEFAULT_MODEL, INT8_MODEL, SHIPPED, PipelineConfig, load_config
 from tls_assist.detection import EnlargingDetector, LampLookDetector, OnnxDetector, TwoStageDetector, layer
 from tls_assist.detection.lamp_look import INPUT_SIDE
-from tls_assist.detection.yolo_decode import decode_yolo, plan_letterbox
+from tls_assist.detection.yolo_decode import decode_yolo
 from tls_assist.errors import ConfigError
 from tls_assist.pipeline import Pipeline
 from tls_assist.preprocessing import GeometricStitcher, Preprocessor
@@ -171,7 +171,7 @@ def _detector_facts(detectors: Mapping[str, Any], image_hw: tuple[int, int] | No
                 item["lamp_look"] = {"windows": look.max_windows, "zoom": look.zoom, "rows": look.rows}
             if image_hw is not None:
                 seen_hw = (inner.seen_height(image_hw[0]), image_hw[1])
-                item["input_shape"] = list(plan_letterbox(seen_hw, inner.imgsz, inner.fixed_hw).buffer.shape)
+                item["input_shape"] = list(inner.plan(seen_hw).buffer.shape)
         facts.append(item)
     return facts
 
@@ -276,7 +276,7 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
         image = enlarging.enlarged(frame) if enlarging is not None else frame  # what the inner layers see
         seen = det.seen(image)
         hw = seen.shape[:2]
-        plan = plan_letterbox(hw, det.imgsz, det.fixed_hw)
+        plan = det.plan(hw)
         feed = {det.input_name: plan.fill(seen)}
         output = det.session.run(None, feed)[0]
         out.append({

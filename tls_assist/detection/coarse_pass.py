@@ -1,14 +1,15 @@
 """A coarse pass for objects too large for the detector's first pass.
 
-The detector learned lights and signs of 8-80 px, enlarged up to 2x in training. Pasted into a 1280x760 frame, a
-real GTSRB sign was found in 46 of 48 frames at 240 px tall, 34 at 360 px and 3 at 480 px; traffic-light heads
-23, 14 and 7 of 24. A car camera rarely sees a light or sign that close, but a photo taken at a crossing does. So
-the frame is run a second time shrunk ``factor`` times further than the first pass's own letterbox scale, where
-such an object is of a size the network knows; the coarse pass's detections at least ``LARGE_PX`` tall (in the
-first pass's network pixels) join the first pass's and replace its less confident boxes of the same family on
-the same object (decided by comparing two confidences only, so ``tls-assist eval``, which runs the detector
-lower, keeps what the pipeline keeps at the operating thresholds). At the default factor 8 the coarse input of a 720x1280 panorama is 96x160 pixels: ~1/60 of the
-first pass's work.
+The detector learned lights and signs of 8-80 px, enlarged up to 2x in training. Held-out real signs pasted into
+1280x760 frames (``python -m tls_assist.evaluation.large_objects``) were found, right class at IoU >= 0.5, in 48
+of 48 frames at 120 px tall, 25 at 240 px and none at 360 or 480 px; real heads 23, 19, 2, 0 of 24. A car camera
+rarely sees a light or sign that close, but a photo taken at a crossing does. So the frame is run a second time
+shrunk ``factor`` times further than the first pass's own letterbox scale, where such an object is of a size the
+network knows; the coarse pass's detections at least ``LARGE_PX`` tall (in the first pass's network pixels) join
+the first pass's and replace its less confident boxes of the same family on the same object (decided by
+comparing two confidences only, so ``tls-assist eval``, which runs the detector lower, keeps what the pipeline
+keeps at the operating thresholds). At the default factor 8 the coarse input of a 720x1280 panorama is 96x160
+pixels: ~1/60 of the first pass's work.
 """
 
 from __future__ import annotations
@@ -16,11 +17,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from tls_assist.detection.yolo_decode import plan_letterbox
 from tls_assist.types import LIGHT_STATES, Detection, iou
 
-#: The smallest object (first-pass network pixels) the coarse pass reports: below it the first pass finds
-#: objects reliably (46 of 48 signs at 240 px) and a box from 8x fewer pixels is the looser one.
+#: The smallest object (first-pass network pixels) the coarse pass reports: the first pass finds every held-out
+#: sign at 120 px and half of them at 240 px; below, a box from 8x fewer pixels would be the looser one.
 LARGE_PX = 200
 #: A coarse detection overlapping a first-pass detection of its family this much is the same object; the coarse
 #: box replaces it when more confident: at 240 px the first pass boxed held-out GTSRB signs with IoU 0.4-0.55 and
@@ -34,8 +34,8 @@ def _family(cls: str) -> str:
 
 class CoarsePassDetector:
     """Wraps an ``OnnxDetector``: its pass, then one over the frame shrunk ``factor`` times more, whose large
-    detections are added in place of the first pass's less confident boxes on the same objects. Same interface as the detector it wraps (the second look reaches the session's
-    window method through it)."""
+    detections are added in place of the first pass's less confident boxes on the same objects. Same interface
+    as the detector it wraps (the second look reaches the session's window method through it)."""
 
     def __init__(self, detector, factor: int = 8) -> None:
         self.inner = detector
@@ -47,8 +47,7 @@ class CoarsePassDetector:
 
     def first_scale(self, hw: tuple[int, int]) -> float:
         """The letterbox scale of the first pass on a frame of ``hw`` pixels (the part the network sees)."""
-        seen_hw = (self.inner.seen_height(hw[0]), hw[1])
-        return plan_letterbox(seen_hw, self.inner.imgsz, self.inner.fixed_hw).scale
+        return self.inner.plan((self.inner.seen_height(hw[0]), hw[1])).scale
 
     def coarse(self, image: np.ndarray) -> list[Detection]:
         """The coarse pass's large detections, in frame pixels."""

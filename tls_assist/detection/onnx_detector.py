@@ -113,11 +113,16 @@ class OnnxDetector:
     def seen_height(self, height: int) -> int:
         return top_rows(height, self.rows)
 
-    def _run(self, image: np.ndarray) -> list[Detection]:
-        hw = image.shape[:2]
+    def plan(self, hw: tuple[int, int]) -> LetterboxPlan:
+        """The letterbox of an input of ``hw`` pixels (the part of a frame the network sees), made once."""
         plan = self._plans.get(hw)
         if plan is None:
             plan = self._plans[hw] = plan_letterbox(hw, self.imgsz, self.fixed_hw)
+        return plan
+
+    def _run(self, image: np.ndarray) -> list[Detection]:
+        hw = image.shape[:2]
+        plan = self.plan(hw)
         return self._decoded(self.session.run(None, {self.input_name: plan.fill(image)})[0], plan, hw)
 
     def _decoded(self, output: np.ndarray, plan: LetterboxPlan, hw: tuple[int, int]) -> list[Detection]:
@@ -137,9 +142,7 @@ class OnnxDetector:
         windows = [cv2.resize(image[y:y + size, x:x + size], (side, side), interpolation=cv2.INTER_LINEAR)
                    for x, y in corners]
         if self.backend == "onnxruntime" and self.fixed_hw is None:
-            plan = self._plans.get((side, side))
-            if plan is None:
-                plan = self._plans[(side, side)] = plan_letterbox((side, side), self.imgsz, None)
+            plan = self.plan((side, side))
             batch = np.stack([plan.fill(w)[0].copy() for w in windows])
             outputs = self.session.run(None, {self.input_name: batch})[0]
             per_window = [self._decoded(outputs[i:i + 1], plan, (side, side)) for i in range(len(windows))]

@@ -18,6 +18,8 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
+from tls_assist.types import LIGHT_STATES, iou
+
 FRAME_HW = (760, 1280)
 TOP = 40  # the pasted object's top row: lights and signs stand above the road, in the rows the detector sees
 
@@ -58,8 +60,6 @@ def _pasted(background: np.ndarray, source, height: int) -> tuple[np.ndarray, tu
 def measure(detector, sources: Sequence, backgrounds: Sequence[np.ndarray], heights: Sequence[int]
             ) -> dict[str, Any]:
     """{height: {family: {"found": n, "of": n}}} for ``detector`` (RGB in, detections out)."""
-    from tls_assist.types import LIGHT_STATES, iou
-
     table: dict[str, Any] = {}
     for height in heights:
         row = {"signs": {"found": 0, "of": 0}, "lights": {"found": 0, "of": 0}}
