@@ -117,7 +117,7 @@ class DetectionConfig:
     coarse_factor: int = param(
         8, "a second pass over the frame shrunk this many times more than the first finds objects too large for "
         "it (over ~200 px tall at the first pass's scale, e.g. in a photo taken at a crossing); its large "
-        "detections join the first pass's; 0 = off"
+        "detections join the first pass's, in place of its less confident boxes on the same object; 0 = off"
     )
     min_imgsz: int = param(
         0, "frames whose longest side is shorter are enlarged to it before the detection stage (boxes come back "

@@ -64,7 +64,7 @@ detection:
   threads: 0
   # longest side of the detector input in pixels (letterboxed, stride 32)
   imgsz: 1280
-  # a second pass over the frame shrunk this many times more than the first finds objects too large for it (over ~200 px tall at the first pass's scale, e.g. in a photo taken at a crossing); its large detections join the first pass's; 0 = off
+  # a second pass over the frame shrunk this many times more than the first finds objects too large for it (over ~200 px tall at the first pass's scale, e.g. in a photo taken at a crossing); its large detections join the first pass's, in place of its less confident boxes on the same object; 0 = off
   coarse_factor: 8
   # frames whose longest side is shorter are enlarged to it before the detection stage (boxes come back in the frame's pixels); 640 (the training frames' width) helps small street scenes but hurts images an object fills (a sign photo: the object grows past the sizes trained on); larger frames are never enlarged; at most detection.imgsz is used; 0 = off
   min_imgsz: 0
