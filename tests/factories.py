@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import cv2
+import numpy as np
+
 from tls_assist.types import Detection
 
 
@@ -12,3 +15,19 @@ def det(cls: str, conf: float = 0.9, box: tuple[float, float, float, float] = (1
 def at(cls: str, x: float, conf: float = 0.9, size: float = 20) -> Detection:
     """A detection whose box starts at column ``x`` (so boxes of one test do not overlap unless meant to)."""
     return Detection(cls, conf, (x, 100, x + size * 0.5, 100 + size))
+
+
+def hsv_colour(h: int, s: int, v: int) -> tuple[int, int, int]:
+    """BGR tuple of an OpenCV HSV colour."""
+    px = cv2.cvtColor(np.uint8([[[h, s, v]]]), cv2.COLOR_HSV2BGR)[0, 0]
+    return tuple(int(c) for c in px)
+
+
+def head(lamps: list[tuple[float, tuple[int, int, int]]], h: int = 30, w: int = 12,
+         housing=(40, 30, 30)) -> np.ndarray:
+    """A traffic-light head: dark housing (BGR) with lit discs at relative heights ``fy`` in the given HSV
+    colours."""
+    img = np.full((h, w, 3), housing, np.uint8)
+    for fy, hsv in lamps:
+        cv2.circle(img, (w // 2, int(fy * h)), max(1, w // 4), hsv_colour(*hsv), -1)
+    return img

@@ -285,3 +285,14 @@ def test_bad_val_scales_are_a_usage_error(tmp_path, argv, capsys):
         ds.main([str(tmp_path / "ds"), *argv])
     assert e.value.code == 2 and "--val-scales" in capsys.readouterr().err
     assert not (tmp_path / "ds").exists()  # refused before anything was built
+
+
+@needs_data
+def test_yellow_relight_turns_training_heads_yellow_and_leaves_the_held_out_town(tmp_path):
+    without, relit = _build_without_and_with(tmp_path, yellow_relight_p=1.0)
+    assert "relit_yellow" not in without["sign_origins"]["train"]
+    assert relit["sign_origins"]["train"]["relit_yellow"] >= 2
+    before, after = without["boxes"]["train"], relit["boxes"]["train"]
+    assert after["yellow"] > before["yellow"] and after["red"] + after["green"] < before["red"] + before["green"]
+    assert _files(tmp_path / "a", "images", "val") == _files(tmp_path / "b", "images", "val")
+    assert _files(tmp_path / "a", "labels", "val") == _files(tmp_path / "b", "labels", "val")

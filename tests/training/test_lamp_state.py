@@ -8,27 +8,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from factories import head, hsv_colour
 
 from tls_assist.detection.lamp_colour import lit_masks
 from tls_assist.training import lamp_state as ls
 from tls_assist.training.dataset import default_data_root
 
 DATA = Path(default_data_root()) / "carla_od"
-
-
-def hsv_colour(h: int, s: int, v: int) -> tuple[int, int, int]:
-    """BGR tuple of an OpenCV HSV colour."""
-    px = cv2.cvtColor(np.uint8([[[h, s, v]]]), cv2.COLOR_HSV2BGR)[0, 0]
-    return tuple(int(c) for c in px)
-
-
-def head(lamps: list[tuple[float, tuple[int, int, int]]], h: int = 30, w: int = 12,
-         housing=(40, 30, 30)) -> np.ndarray:
-    """Dark housing (BGR) with lit discs at relative heights ``fy`` in the given HSV colours."""
-    img = np.full((h, w, 3), housing, np.uint8)
-    for fy, hsv in lamps:
-        cv2.circle(img, (w // 2, int(fy * h)), max(1, w // 4), hsv_colour(*hsv), -1)
-    return img
 
 
 @pytest.mark.parametrize(

@@ -24,6 +24,9 @@ Rules
 * Optionally (``distractors_per_frame``) unlabelled look-alikes of a head are pasted the same way, and
   (``windows_per_frame``) unlabelled windows are painted anywhere in the frame
   (:mod:`tls_assist.training.negatives`), each from a generator of its own: a build without them draws as before.
+* Optionally (``yellow_relight_p``) CARLA red and green heads of training composites are relit as amber
+  (:mod:`tls_assist.training.relight`; the training towns hold 8 readable yellow heads), from a generator of
+  its own as well.
 
 Everything is seeded; the same seed and inputs give byte-identical label files. Pure numpy / OpenCV / yaml.
 """
@@ -42,7 +45,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from tls_assist.training import compose, lamp_state, negatives
+from tls_assist.training import compose, lamp_state, negatives, relight
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
 CLASS_ID = {c: i for i, c in enumerate(ALL_CLASSES)}
@@ -53,6 +56,7 @@ VAL_TOWNS = ("Town02",)
 REAL_LIGHT_SEED_OFFSET = 2000
 DISTRACTOR_SEED_OFFSET = 3000
 WINDOW_SEED_OFFSET = 4000
+RELIGHT_SEED_OFFSET = 5000
 
 
 DEVELOPER_DATA = Path("/work/shared/data")  # where the developer machines keep the data packs
@@ -96,6 +100,8 @@ class DatasetConfig:
     # unlabelled windows (``negatives.paint_windows``: a frame around bright panes of one random hue) painted per
     # training composite, drawn uniformly; () = none
     windows_per_frame: tuple = ()
+    # chance that a CARLA red / green head of a training composite is relit as yellow (``relight``); 0 = none
+    yellow_relight_p: float = 0.0
     gtsrb_val_fraction: float = 0.2
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
@@ -281,6 +287,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
     light_rng = np.random.default_rng(cfg.seed + REAL_LIGHT_SEED_OFFSET)
     distractor_rng = np.random.default_rng(cfg.seed + DISTRACTOR_SEED_OFFSET)
     window_rng = np.random.default_rng(cfg.seed + WINDOW_SEED_OFFSET)
+    relight_rng = np.random.default_rng(cfg.seed + RELIGHT_SEED_OFFSET)
 
     stems = list_carla(root)
     if limit_frames:
@@ -333,14 +340,20 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
         n_var = max([cfg.variants_per_frame] + [cfg.rare_state_variants.get(c, 0) for c in states])
         rare = [b for b in fr.boxes if cfg.rare_state_variants.get(b[0], 0) > cfg.variants_per_frame]
         for v in range(n_var):
+            frame_image, frame_boxes = fr.image, fr.boxes
+            if cfg.yellow_relight_p:
+                frame_image, frame_boxes = relight.relight_boxes(fr.image, fr.boxes, relight_rng,
+                                                                 cfg.yellow_relight_p)
+                origin_counts["train"]["relit_yellow"] += sum(
+                    1 for (a, _), (b, _) in zip(fr.boxes, frame_boxes) if a != b)
             n = int(rng.choice(cfg.signs_per_frame))
-            img, placed = compose.compose_frame(fr.image, sources["train"], rng, n, avoid)
+            img, placed = compose.compose_frame(frame_image, sources["train"], rng, n, avoid)
             if real_lights:
                 n_lights = int(light_rng.choice(cfg.real_lights_per_frame))
                 img, heads = compose.compose_frame(img, real_lights, light_rng, n_lights,
                                                    avoid + [p.box for p in placed], lights=True)
                 placed = placed + heads
-            boxes = fr.boxes + [(p.cls, p.box) for p in placed]
+            boxes = frame_boxes + [(p.cls, p.box) for p in placed]
             if cfg.distractors_per_frame:
                 img, fakes = negatives.paste_distractors(
                     img, distractor_rng, int(distractor_rng.choice(cfg.distractors_per_frame)),
@@ -354,7 +367,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
                 origin_counts["train"][p.origin] += 1
             for k in range(cfg.tiles_per_variant):
                 scale = pick_scale()
-                pool = fr.boxes if (fr.boxes and rng.random() < cfg.light_centre_p) else boxes
+                pool = frame_boxes if (frame_boxes and rng.random() < cfg.light_centre_p) else boxes
                 if cfg.rare_state_centre and rare and v >= cfg.variants_per_frame:
                     pool = rare
                 if pool:
