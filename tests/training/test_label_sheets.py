@@ -26,3 +26,12 @@ def test_every_light_box_of_the_town_is_on_a_page(tmp_path):
 def test_caption_names_the_frame_and_the_label_line():
     case = label_sheets.LabelCase("Town03_014020.jpg", (1.0, 2.0, 10.0, 17.0), "red", 8)
     assert case.caption() == ("Town03_014020", "#8 h 15px")
+
+
+@needs_data
+def test_relit_sheets_show_the_synthetic_yellows_of_the_town(tmp_path):
+    summary = label_sheets.write_label_sheets(tmp_path, DATA, ["Town02"], relit=True)
+    relit = summary["counts"]["relit_yellow"]
+    assert list(summary["counts"]) == ["relit_yellow"] and 0 < relit <= 91 + 13  # at most its red and green heads
+    assert {Path(p).name for p in summary["sheets"]} == {f"labels_relit_yellow_{k + 1}.png"
+                                                         for k in range(-(-relit // 100))}

@@ -3,6 +3,9 @@
 readable lit lamp, masked out of the training images), 100 crops per page, largest first.
 
     python -m tls_assist.training.label_sheets runs/label_sheets --towns Town01 Town03 Town04
+
+``--relit`` draws instead every red and green head relit as amber (:mod:`relight`, the dataset's
+``yellow_relight_p``), the synthetic yellow labels, for the same check.
 """
 
 from __future__ import annotations
@@ -16,10 +19,13 @@ from typing import Sequence
 import cv2
 
 from tls_assist.evaluation.contact_sheet import render_sheet
-from tls_assist.training import lamp_state
+import numpy as np
+
+from tls_assist.training import lamp_state, relight
 from tls_assist.training.dataset import CARLA_TRAFFIC_LIGHT, carla_boxes, default_data_root, list_carla
 
 GROUPS = (*lamp_state.STATES, "ignored")
+RELIT = "relit_yellow"
 PER_PAGE = 100
 
 
@@ -58,11 +64,28 @@ def light_labels(data_root: str | Path, towns: Sequence[str]) -> tuple[list[Labe
     return cases, pixels
 
 
-def write_label_sheets(out_dir: Path, data_root: str | Path, towns: Sequence[str]) -> dict[str, object]:
+def relit_labels(data_root: str | Path, towns: Sequence[str]) -> tuple[list[LabelCase], dict[str, object]]:
+    """Every red and green head of ``towns`` that :func:`relight.relight_boxes` relights as amber, in the
+    frames' relit pixels (BGR) by name."""
     cases, pixels = light_labels(data_root, towns)
+    out, relit_pixels = [], {}
+    for name in sorted({c.image for c in cases}):
+        heads = [c for c in cases if c.image == name and c.state in relight.SOURCE_HUES]
+        if not heads:
+            continue
+        image, boxes = relight.relight_boxes(pixels[name], [(c.state, tuple(int(v) for v in c.box)) for c in heads],
+                                             np.random.default_rng(0), 1.0)
+        out += [LabelCase(name, c.box, RELIT, c.index) for c, (state, _) in zip(heads, boxes) if state == "yellow"]
+        relit_pixels[name] = image
+    return out, relit_pixels
+
+
+def write_label_sheets(out_dir: Path, data_root: str | Path, towns: Sequence[str], relit: bool = False
+                       ) -> dict[str, object]:
+    cases, pixels = (relit_labels if relit else light_labels)(data_root, towns)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary: dict[str, object] = {"towns": list(towns), "counts": {}, "sheets": []}
-    for group in GROUPS:
+    for group in ((RELIT,) if relit else GROUPS):
         chosen = sorted((c for c in cases if c.state == group), key=lambda c: -c.height_px)
         summary["counts"][group] = len(chosen)
         pages = -(-len(chosen) // PER_PAGE)
@@ -79,8 +102,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("out_dir", type=Path)
     ap.add_argument("--data-root", default=None, help="the data packs (default: $TLS_ASSIST_DATA or shared/data)")
     ap.add_argument("--towns", nargs="+", default=["Town01", "Town03", "Town04"])
+    ap.add_argument("--relit", action="store_true", help="the red and green heads relit as amber instead")
     a = ap.parse_args(argv)
-    print(json.dumps(write_label_sheets(a.out_dir, a.data_root or default_data_root(), a.towns), indent=1))
+    print(json.dumps(write_label_sheets(a.out_dir, a.data_root or default_data_root(), a.towns, a.relit),
+                     indent=1))
     return 0
 
 
