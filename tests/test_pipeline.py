@@ -167,13 +167,13 @@ def test_shipped_pipeline_wraps_the_fused_model_in_its_crop_classifiers(override
     pipeline = Pipeline.from_config(None, **overrides)
     lights, signs = pipeline.detectors["lights"], pipeline.detectors["signs"]
     assert lights is signs
-    if "detection.min_imgsz" in overrides:  # small frames are enlarged before every other layer
-        assert isinstance(signs, EnlargingDetector) and signs.min_side == 640
-        signs = signs.inner
     assert isinstance(signs, TwoStageDetector)
     assert [c.path.name for c in signs.classifiers] == classifiers
     assert isinstance(signs.inner, LampLookDetector)  # the second look sits between session and classifiers
-    floors = dict(zip(ALL_CLASSES, signs.inner.inner.thresholds.tolist()))
+    proposals = signs.inner.inner
+    if "detection.min_imgsz" in overrides:  # the enlarged view of small frames adds proposals
+        assert isinstance(proposals, EnlargingDetector) and proposals.min_side == 640
+    floors = dict(zip(ALL_CLASSES, proposals.thresholds.tolist()))
     assert floors["stop"] == pytest.approx(stop_proposal) and floors["red"] == pytest.approx(red_proposal)
 
 

@@ -120,10 +120,10 @@ class DetectionConfig:
         "detections join the first pass's, in place of its less confident boxes on the same object; 0 = off"
     )
     min_imgsz: int = param(
-        0, "frames whose longest side is shorter are enlarged to it before the detection stage (boxes come back "
-        "in the frame's pixels); 640 (the training frames' width) helps small street scenes but hurts images an "
-        "object fills (a sign photo: the object grows past the sizes trained on); larger frames are never "
-        "enlarged; at most detection.imgsz is used; 0 = off"
+        640, "frames whose longest side is shorter are also seen enlarged toward it (at most 2x, the training "
+        "tiles' largest enlargement), and that view's detections under 25 px tall (in the frame's pixels) join "
+        "the frame's own: small street scenes hold small objects the detector finds at the scale of its training "
+        "frames (640 px wide); larger frames are seen once; at most detection.imgsz is used; 0 = off"
     )
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")
     rows: float = param(

@@ -66,8 +66,8 @@ detection:
   imgsz: 1280
   # a second pass over the frame shrunk this many times more than the first finds objects too large for it (over ~200 px tall at the first pass's scale, e.g. in a photo taken at a crossing); its large detections join the first pass's, in place of its less confident boxes on the same object; 0 = off
   coarse_factor: 8
-  # frames whose longest side is shorter are enlarged to it before the detection stage (boxes come back in the frame's pixels); 640 (the training frames' width) helps small street scenes but hurts images an object fills (a sign photo: the object grows past the sizes trained on); larger frames are never enlarged; at most detection.imgsz is used; 0 = off
-  min_imgsz: 0
+  # frames whose longest side is shorter are also seen enlarged toward it (at most 2x, the training tiles' largest enlargement), and that view's detections under 25 px tall (in the frame's pixels) join the frame's own: small street scenes hold small objects the detector finds at the scale of its training frames (640 px wide); larger frames are seen once; at most detection.imgsz is used; 0 = off
+  min_imgsz: 640
   # IoU above which two boxes of one class are the same object
   nms_iou: 0.5
   # top fraction of each frame the detector sees: lights and signs stand above the road (in the CARLA training frames 99 % of them end above 0.55 of the height); below lie road and bonnet

@@ -78,7 +78,8 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     for heading in ("### Models (Table I)", "#### Per class", "#### By object height", "#### Light state confusion",
                     "#### Latency", "#### Targets"):
         assert heading in text
-    assert "* small frames: seen as they are" in text  # the config's detection.min_imgsz 0
+    assert "* small frames: also seen enlarged toward a longest side of 640 px (at most 2x), for objects under 25 px" \
+        in text
     assert "* coarse pass for large objects: off" in text
     res = json.loads(out.read_text())
     assert res["dataset"]["images"] == 3 and res["settings"]["classifiers"] == []  # the labels are the detector's
@@ -118,7 +119,7 @@ def test_the_crop_classifier_flags_speak_the_configs_words(labelled, capsys, fla
     assert [Path(c).name for c in res["settings"]["classifiers"]] == expected
     assert res["settings"]["lamp_look_windows"] == 8  # the config's second look
     assert res["settings"]["rows"] == 0.8 and res["settings"]["lamp_look_rows"] == 0.65
-    assert res["settings"]["min_imgsz"] == 0  # the config's: small frames are not enlarged
+    assert res["settings"]["min_imgsz"] == 640  # the config's: small frames are also seen enlarged
     assert res["settings"]["coarse_factor"] == 8  # the config's coarse pass for large objects
 
 

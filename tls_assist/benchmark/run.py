@@ -36,7 +36,7 @@ from tls_assist.benchmark import paper_models
 from tls_assist.benchmark.frames import SOURCE_FOV_DEG, ThreeView, coverage, example_frames, load_three_views
 from tls_assist.benchmark.stats import summary
 from tls_assist.config import DEFAULT_MODEL, INT8_MODEL, SHIPPED, PipelineConfig, load_config
-from tls_assist.detection import EnlargingDetector, LampLookDetector, OnnxDetector, TwoStageDetector, layer
+from tls_assist.detection import LampLookDetector, OnnxDetector, TwoStageDetector, layer
 from tls_assist.detection.lamp_look import INPUT_SIDE
 from tls_assist.detection.yolo_decode import decode_yolo
 from tls_assist.errors import ConfigError
@@ -267,14 +267,11 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
     """Median ms of the parts of each ONNX detector on one prepared image: letterbox (resize + normalise into
     the reused input buffer), inference (session.run), decode (boxes, thresholds, NMS)."""
     out = []
-    frame = image
     for families, wrapper in _unique(detectors):
         det = layer(wrapper, OnnxDetector)
         if det is None:
             continue
-        enlarging = layer(wrapper, EnlargingDetector)
-        image = enlarging.enlarged(frame) if enlarging is not None else frame  # what the inner layers see
-        seen = det.seen(image)
+        seen = det.seen(image)  # the frame's own view (a small frame's enlarged view is not broken down)
         hw = seen.shape[:2]
         plan = det.plan(hw)
         feed = {det.input_name: plan.fill(seen)}

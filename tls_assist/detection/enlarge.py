@@ -1,66 +1,80 @@
-"""Small street scenes enlarged to the scale the detector was trained at (``detection.min_imgsz``, off by default).
+"""Small frames seen a second time, enlarged to the scale the detector was trained at (``detection.min_imgsz``).
 
 The detector never enlarges a frame by itself (``plan_letterbox``: upscaling a 640-wide frame to 1280 costs 4x
 and, measured on the held-out town, loses more large lights than it gains small ones). But it was trained on
-tiles of 640-wide CARLA frames at their own scale, and in street scenes smaller than that it misses what it finds
-once the frame is enlarged back (held-out frames at half size, enlarged 2x: lights of 15 px or more 0.912 ->
-0.978 recall). This layer enlarges frames whose longest side is under ``min_side`` to it before everything else
-of the stage (the second look and the crop classifiers see the enlarged frame too) and hands the boxes back in
-the frame's own pixels. It is off by default: an image that one object fills (a photo of a sign) is enlarged
-past every object size trained on, and the object is lost (GTSRB crops: 1489 -> 372 of 1600 read right).
+tiles of 640-wide CARLA frames at their own scale, and in street scenes smaller than that it misses small
+objects it finds once the frame is enlarged back. Enlarging the whole frame, though, loses what is already
+large: an image that one object fills (a photo of a sign) grows past every object size trained on (GTSRB crops
+enlarged to 640 px: 1489 -> 372 of 1600 read right). So, as in scale-normalised image pyramids (SNIP), each view
+reports only the sizes it sees well: frames whose longest side is under ``min_side`` are seen as they are *and*
+enlarged toward it (at most ``MAX_ENLARGEMENT``), and the enlarged view adds its detections under ``SMALL_PX``
+tall in the frame's pixels. The two views' boxes on one object are settled by the crop classifiers' NMS after
+this layer. Measured (``tls-assist eval --min-imgsz 640`` against ``0``; ``tls-assist run <crop folder>
+--no-validation --set detection.min_imgsz=...``): the held-out frames at half size, lights of 15 px or more
+0.912 / 0.876 -> 0.989 / 0.938 (recall / precision), all classes F1 0.809 -> 0.868; at three-quarter size F1
+0.895 -> 0.900 (light precision 0.932 -> 0.905); whole crop photos read right, GTSRB 1489 -> 1551 of 1600,
+``tl_crops`` 1455 -> 1450 of 1484 (enlarged to 640 without the 2x limit: 1466 and 1349).
 """
 
 from __future__ import annotations
 
-import re
-
 import cv2
 import numpy as np
 
-from tls_assist.detection.base import detect_explained
 from tls_assist.types import Detection
 
-#: The notes of the inner layers name positions as "at x=<pixels>" of the frame they saw.
-_POSITION = re.compile(r"at x=(-?\d+)")
+#: The most a frame is enlarged: the training tiles were enlarged up to 2x, so a frame enlarged more shows
+#: objects blurrier than any trained on.
+MAX_ENLARGEMENT = 2.0
+#: Objects at least this tall (frame pixels) are left to the frame as it is: at full size the held-out town's
+#: lights and signs of 25 px or more are found 0.98 of the time, smaller ones less often.
+SMALL_PX = 25.0
 
 
 class EnlargingDetector:
-    """Wraps a detection stage: frames whose longest side is under ``min_side`` pixels are enlarged to it
-    (aspect kept, bilinear) before ``detector`` sees them; boxes and notes come back in the frame's pixels. Frames
-    at least that large reach ``detector`` untouched."""
+    """Wraps a detector's proposals (an ``OnnxDetector``, with its coarse pass): a frame whose longest side is
+    under ``min_side`` pixels is also enlarged toward it (aspect kept, bilinear, at most ``MAX_ENLARGEMENT``)
+    and its detections there under ``SMALL_PX`` tall join the frame's own, in the frame's pixels. Frames at
+    least that large are seen once."""
 
     def __init__(self, detector, min_side: int) -> None:
         self.inner = detector
         self.min_side = int(min_side)
         self.class_names = detector.class_names
 
-    def __getattr__(self, name: str):  # session facts (provider, input shape) of the wrapped detector
+    def __getattr__(self, name: str):  # session facts and methods (detect_windows, seen) of the wrapped detector
         return getattr(self.inner, name)
 
     def scale(self, hw: tuple[int, int]) -> float:
         """The enlargement of a frame of ``hw`` pixels (1.0 = none)."""
         longest = max(hw)
-        return self.min_side / longest if 0 < longest < self.min_side else 1.0
+        return min(self.min_side / longest, MAX_ENLARGEMENT) if 0 < longest < self.min_side else 1.0
 
     def enlarged(self, image: np.ndarray) -> np.ndarray:
-        """``image`` as the inner layers see it."""
+        """``image`` as the enlarged view sees it (``image`` itself when it is not enlarged)."""
         s = self.scale(image.shape[:2])
         if s == 1.0:
             return image
         h, w = image.shape[:2]
         return cv2.resize(image, (max(1, round(w * s)), max(1, round(h * s))), interpolation=cv2.INTER_LINEAR)
 
-    def detect(self, image: np.ndarray) -> list[Detection]:
-        return self.detect_explained(image)[0]
-
-    def detect_explained(self, image: np.ndarray) -> tuple[list[Detection], list[str]]:
-        # anything but an H x W x C array goes through untouched, so the detector's error names what was given
+    def small_in_enlarged(self, image: np.ndarray) -> list[Detection]:
+        """The enlarged view's detections under ``SMALL_PX`` tall, in ``image``'s pixels ([] when the frame is
+        not enlarged)."""
+        # anything but an H x W x C array is left to the detector, whose error names what was given
         seen = self.enlarged(image) if isinstance(image, np.ndarray) and image.ndim == 3 else image
-        found, notes = detect_explained(self.inner, seen)
         if seen is image:
-            return found, notes
+            return []
         # the exact ratios of the two sizes, not the nominal scale: rounding made the enlarged frame's sides
         sx, sy = seen.shape[1] / image.shape[1], seen.shape[0] / image.shape[0]
-        boxes = [Detection(d.cls, d.conf, (d.box[0] / sx, d.box[1] / sy, d.box[2] / sx, d.box[3] / sy))
-                 for d in found]
-        return boxes, [_POSITION.sub(lambda m: f"at x={int(m.group(1)) / sx:.0f}", n) for n in notes]
+        out = []
+        for d in self.inner.detect(seen):
+            box = (d.box[0] / sx, d.box[1] / sy, d.box[2] / sx, d.box[3] / sy)
+            if box[3] - box[1] < SMALL_PX:
+                out.append(Detection(d.cls, d.conf, box))
+        return out
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        found = self.inner.detect(image)
+        small = self.small_in_enlarged(image)
+        return sorted(found + small, key=lambda d: -d.conf) if small else found

@@ -16,26 +16,26 @@ def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Map
                     lamp_look_windows: int = 0, lamp_look_zoom: float = 1.5, lamp_look_rows: float = 1.0,
                     cover_floors: Mapping[str, float] | None = None, *, min_side: int = 0, coarse_factor: int = 0):
     """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower) with its coarse pass
-    for objects too large for it (``coarse_factor`` > 1, :class:`CoarsePassDetector`), then the second look
-    at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then the crop classifiers holding
-    each class to ``floors``; all of it on frames enlarged to a longest side of ``min_side`` when smaller
-    (:class:`EnlargingDetector`; 0 = never). ``cover_floors`` (default ``floors``): see
+    for objects too large for it (``coarse_factor`` > 1, :class:`CoarsePassDetector`) and, on frames with a
+    longest side under ``min_side``, a view enlarged to it for small objects (:class:`EnlargingDetector`; 0 =
+    never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then
+    the crop classifiers holding each class to ``floors``. ``cover_floors`` (default ``floors``): see
     :class:`LampLookDetector`."""
     if coarse_factor > 1:
         detector = CoarsePassDetector(detector, coarse_factor)
+    if min_side > 0:
+        detector = EnlargingDetector(detector, min_side)
     if lamp_look_windows > 0 and any(c in LIGHT_STATES for c in detector.class_names):
         detector = LampLookDetector(detector, lamp_look_windows, lamp_look_zoom, lamp_look_rows,
                                     floors if cover_floors is None else cover_floors)
     if classifiers:
         detector = TwoStageDetector(detector, classifiers, floors, nms_iou)
-    if min_side > 0:
-        detector = EnlargingDetector(detector, min_side)
     return detector
 
 
 def layers(detector) -> list:
-    """The layers of a detection stage, outermost first: e.g. EnlargingDetector, TwoStageDetector,
-    LampLookDetector, CoarsePassDetector, OnnxDetector (every wrapper keeps what it wraps in ``inner``)."""
+    """The layers of a detection stage, outermost first: e.g. TwoStageDetector, LampLookDetector,
+    EnlargingDetector, CoarsePassDetector, OnnxDetector (every wrapper keeps what it wraps in ``inner``)."""
     out = [detector]
     while "inner" in vars(out[-1]):
         out.append(vars(out[-1])["inner"])

@@ -37,8 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="coarse pass over the frame shrunk N times more, for objects too large for the first, "
                         "0 = off (default: detection.coarse_factor of the config)")
     p.add_argument("--min-imgsz", type=int, metavar="PX",
-                   help="frames whose longest side is shorter are enlarged to it first, 0 = never (default: "
-                        "detection.min_imgsz of the config)")
+                   help="frames whose longest side is shorter are also seen enlarged to it, for small objects, "
+                        "0 = never (default: detection.min_imgsz of the config)")
     p.add_argument("--conf", type=float, help="one operating confidence for every class (default: the config's "
                                                "light_conf / sign_conf)")
     p.add_argument("--nms-iou", type=float, help="NMS IoU (default: detection.nms_iou of the config)")

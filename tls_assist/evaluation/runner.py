@@ -25,7 +25,7 @@ MAX_DET = 300
 class EvalSettings:
     thresholds: dict[str, float]  # operating confidence per class
     imgsz: int = 1280
-    min_imgsz: int = 0  # frames with a shorter longest side are enlarged to it first (detection.min_imgsz; 0 = never)
+    min_imgsz: int = 0  # frames with a shorter longest side are also seen enlarged to it (detection.min_imgsz; 0 = never)
     coarse_factor: int = 0  # the coarse pass for objects too large for the first (detection.coarse_factor; 0 = off)
     nms_iou: float = 0.5
     threads: list[int] = field(default_factory=lambda: [0])

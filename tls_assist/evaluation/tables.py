@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from tls_assist.detection.enlarge import MAX_ENLARGEMENT, SMALL_PX
 from tls_assist.evaluation.metrics import LIGHT, LIGHT_GE15, SIZE_BUCKETS
 from tls_assist.types import LIGHT_STATES, SIGN_CLASSES
 
@@ -149,7 +150,8 @@ def render(results: Mapping[str, Any]) -> str:
         f"* the detector sees the top {s.get('rows', 1.0)} of each frame",
         "* coarse pass for large objects: " + (f"the frame shrunk {s['coarse_factor']}x more"
                                                if s.get("coarse_factor", 0) > 1 else "off"),
-        "* small frames: " + (f"enlarged to a longest side of {s['min_imgsz']} px first" if s.get("min_imgsz")
+        "* small frames: " + (f"also seen enlarged toward a longest side of {s['min_imgsz']} px (at most "
+                              f"{MAX_ENLARGEMENT:g}x), for objects under {SMALL_PX:.0f} px" if s.get("min_imgsz")
                               else "seen as they are"),
         "* second look at lit lamps: " + (f"up to {s['lamp_look_windows']} windows per frame, enlarged "
                                           f"{s['lamp_look_zoom']}x, top {s['lamp_look_rows']} of the frame"
