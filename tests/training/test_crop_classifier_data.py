@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from tls_assist.errors import ModelError
-from tls_assist.training.crop_classifier import (CROP_SIZE, FAMILIES, collect_crops, confusion,
+from tls_assist.training.crop_classifier import (CROP_SIZE, FAMILIES, _part, collect_crops, confusion,
                                                  real_light_crops)
 from tls_assist.training.dataset import default_data_root
 from tls_assist.types import ALL_CLASSES, Detection
@@ -168,3 +168,23 @@ def test_sign_proposals_on_a_light_become_backgrounds_when_asked(tmp_path, asked
     assert counts["hard_negative"] == 1  # the far proposal, whatever is asked
     assert counts.get("other_family_proposal") == on_light
     assert (y == CLASSES.index("background")).sum() == 1 + 1 + (on_light or 0)  # the light, the far one, these
+
+
+@pytest.mark.parametrize("family, asked", [("lights", 0), ("lights", 3), ("signs", 2)])
+def test_parts_of_other_family_objects_become_backgrounds_inside_them(tmp_path, family, asked):
+    # a red light at x 315..327, y 70..100 and a yield sign at x 485..515, y 185..215
+    images, labels = one_image_dataset(
+        tmp_path, np.full((380, 640, 3), 90, np.uint8),
+        f"{ALL_CLASSES.index('red')} {321 / 640} {85 / 380} {12 / 640} {30 / 380}\n"
+        f"{ALL_CLASSES.index('yield')} {500 / 640} {200 / 380} {30 / 640} {30 / 380}\n")
+    classes = FAMILIES[family]
+    _, y, counts = collect_crops(images, labels, classes, None, np.random.default_rng(0), copies=1, jitter=0.0,
+                                 random_backgrounds=0, other_family_parts=asked)
+    assert counts["other_family"] == 1 and counts.get("other_family_part", 0) == asked
+    assert (y == classes.index("background")).sum() == 1 + asked
+    other = (315, 70, 327, 100) if family == "signs" else (485, 185, 515, 215)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        part = _part(other, rng)
+        assert other[0] <= part[0] < part[2] <= other[2] and other[1] <= part[1] < part[3] <= other[3]
+        assert 0.3 - 1e-9 <= (part[3] - part[1]) / 30 <= 0.8 + 1e-9
