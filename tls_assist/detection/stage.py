@@ -17,8 +17,8 @@ def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Map
                     cover_floors: Mapping[str, float] | None = None, *, min_side: int = 0, coarse_factor: int = 0):
     """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower) with its coarse pass
     for objects too large for it (``coarse_factor`` > 1, :class:`CoarsePassDetector`) and, on frames with a
-    longest side under ``min_side``, a view enlarged to it for small objects (:class:`EnlargingDetector`; 0 =
-    never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then
+    longest side under ``min_side``, a view enlarged toward it (at most 2x) for small objects
+    (:class:`EnlargingDetector`; 0 = never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then
     the crop classifiers holding each class to ``floors``. ``cover_floors`` (default ``floors``): see
     :class:`LampLookDetector`."""
     if coarse_factor > 1:
