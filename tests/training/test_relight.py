@@ -11,7 +11,7 @@ import pytest
 from factories import head
 
 from tls_assist.detection.lamp_colour import lit_mask
-from tls_assist.training import lamp_state, relight
+from tls_assist.training import label_sheets, lamp_state, relight
 from tls_assist.training.dataset import default_data_root
 
 DATA = Path(default_data_root()) / "carla_od"
@@ -77,17 +77,10 @@ def test_relight_boxes_changes_only_relit_heads_and_draws_once_per_red_or_green_
 def test_most_training_town_heads_are_relit():
     """On the real pack (training towns): 391 of the 487 red / green heads were relit and read as yellow when
     the rule was written; the rest are under 10 px or have their lit lamp too close to the box's edge."""
-    tried = relit = 0
-    for lp in sorted((DATA / "labels").glob("Town0[134]*.txt")):
-        rows = [l.split() for l in lp.read_text().splitlines() if l.strip() and l.split()[0] == "3"]
-        if not rows:
-            continue
-        im = cv2.imread(str(DATA / "images" / f"{lp.stem}.jpg"))
-        H, W = im.shape[:2]
-        for r in rows:
-            x1, y1, x2, y2 = lamp_state.yolo_to_xyxy(r[1:], W, H)
-            state = lamp_state.classify_crop(im[y1:y2, x1:x2]).state
-            if state in ("red", "green"):
-                tried += 1
-                relit += relight.relight_crop(im[y1:y2, x1:x2], state) is not None
-    assert tried > 400 and relit >= 0.75 * tried
+    cases, pixels = label_sheets.light_labels(DATA.parent, ["Town01", "Town03", "Town04"])
+    heads = [c for c in cases if c.state in relight.SOURCE_HUES]
+    relit = 0
+    for c in heads:
+        x1, y1, x2, y2 = (int(v) for v in c.box)
+        relit += relight.relight_crop(pixels[c.image][y1:y2, x1:x2], c.state) is not None
+    assert len(heads) > 400 and relit >= 0.75 * len(heads)
