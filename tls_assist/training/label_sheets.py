@@ -17,10 +17,9 @@ from pathlib import Path
 from typing import Sequence
 
 import cv2
-
-from tls_assist.evaluation.contact_sheet import render_sheet
 import numpy as np
 
+from tls_assist.evaluation.contact_sheet import render_sheet
 from tls_assist.training import lamp_state, relight
 from tls_assist.training.dataset import CARLA_TRAFFIC_LIGHT, carla_boxes, default_data_root, list_carla
 
@@ -68,11 +67,12 @@ def relit_labels(data_root: str | Path, towns: Sequence[str]) -> tuple[list[Labe
     """Every red and green head of ``towns`` that :func:`relight.relight_boxes` relights as amber, in the
     frames' relit pixels (BGR) by name."""
     cases, pixels = light_labels(data_root, towns)
+    by_frame: dict[str, list[LabelCase]] = {}
+    for c in cases:
+        if c.state in relight.SOURCE_HUES:
+            by_frame.setdefault(c.image, []).append(c)
     out, relit_pixels = [], {}
-    for name in sorted({c.image for c in cases}):
-        heads = [c for c in cases if c.image == name and c.state in relight.SOURCE_HUES]
-        if not heads:
-            continue
+    for name, heads in sorted(by_frame.items()):
         image, boxes = relight.relight_boxes(pixels[name], [(c.state, tuple(int(v) for v in c.box)) for c in heads],
                                              np.random.default_rng(0), 1.0)
         out += [LabelCase(name, c.box, RELIT, c.index) for c, (state, _) in zip(heads, boxes) if state == "yellow"]
