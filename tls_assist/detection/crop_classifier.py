@@ -5,7 +5,9 @@ The fused detector localises signs well but, trained from scratch on little data
 limits (a 30 read as 90 at 80 px) and fires on red patches of walls. A small classifier that sees only the
 sign, at a fixed resolution, with a ``background`` class, settles both: each detection of the classifier's
 family is relabelled with the classifier's class (or dropped as background) and scored with the geometric mean
-of the two confidences. The classifier's ONNX metadata carries its class names, crop size and context.
+of the two confidences. A light box the light classifier rejects is tried as the lamp of a whole head first
+(:mod:`tls_assist.detection.light_heads`), and a detection inside a larger, surer object of the other family is
+dropped as a part of it. The classifier's ONNX metadata carries its class names, crop size and context.
 """
 
 from __future__ import annotations
@@ -19,8 +21,9 @@ import cv2
 import numpy as np
 
 from tls_assist.detection.base import detect_explained
+from tls_assist.detection.light_heads import MIN_HEAD_PROB, head_hypotheses
 from tls_assist.errors import ModelError
-from tls_assist.types import ALL_CLASSES, Detection, inside_share, iou
+from tls_assist.types import ALL_CLASSES, LIGHT_STATES, Detection, inside_share, iou
 
 BACKGROUND = "background"
 
@@ -106,7 +109,8 @@ class TwoStageDetector:
         found, notes = detect_explained(self.inner, image)
         for classifier in self.classifiers:
             found = self._refine(image, found, classifier, notes)
-        return [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)], notes
+        found = [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)]
+        return _drop_parts_of_other_family(found, notes), notes
 
     def _refine(self, image: np.ndarray, found: list[Detection], classifier: CropClassifier,
                 notes: list[str]) -> list[Detection]:
@@ -114,6 +118,8 @@ class TwoStageDetector:
         if not family:
             return found
         probs = classifier.probabilities(image, [d.box for d in family])
+        if classifier.family <= frozenset(LIGHT_STATES):
+            family, probs = _complete_heads(image, family, probs, classifier, notes, self._floor)
         relabelled = []
         for d, p in zip(family, probs):
             k = int(np.argmax(p))
@@ -132,6 +138,34 @@ class TwoStageDetector:
         return sorted([d for d in found if d.cls not in classifier.family] + kept, key=lambda d: -d.conf)
 
 
+def _complete_heads(image: np.ndarray, family: list[Detection], probs: np.ndarray, classifier: CropClassifier,
+                    notes: list[str], floors: Mapping[str, float]) -> tuple[list[Detection], np.ndarray]:
+    """Each lamp-only light box the classifier calls background is replaced by the head around it that the
+    classifier reads as a light with the highest probability, if that is at least ``MIN_HEAD_PROB``
+    (:mod:`tls_assist.detection.light_heads`)."""
+    background = classifier.classes.index(BACKGROUND)
+    candidates = [(i, heads) for i, d in enumerate(family) if int(np.argmax(probs[i])) == background
+                  for heads in [head_hypotheses(d.box, image.shape[0])] if heads]
+    if not candidates:
+        return family, probs
+    head_probs = classifier.probabilities(image, [h for _, heads in candidates for h in heads])
+    family, probs = list(family), probs.copy()
+    start = 0
+    for i, heads in candidates:
+        rows = head_probs[start:start + len(heads)]
+        start += len(heads)
+        light = np.delete(rows, background, axis=1).max(axis=1)
+        best = int(np.argmax(light))
+        if light[best] < MIN_HEAD_PROB:
+            continue
+        d = family[i]
+        family[i], probs[i] = Detection(d.cls, d.conf, heads[best]), rows[best]
+        if d.conf >= floors[d.cls]:
+            notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} was a lamp only: completed to its head "
+                         f"({classifier.classes[int(np.argmax(rows[best]))]} {light[best]:.2f})")
+    return family, probs
+
+
 def proposal_thresholds(thresholds: Mapping[str, float], classifiers: Sequence[CropClassifier]) -> dict[str, float]:
     """The detector thresholds under a two-stage detector with ``classifiers``: a refined class scores
     sqrt(c x p) >= t only if c >= t^2 (p <= 1), so it is proposed down to t^2; the other classes keep t. The
@@ -147,6 +181,27 @@ SAME_OBJECT_INSIDE = 0.8
 
 def _same_object(a: Sequence[float], b: Sequence[float], nms_iou: float) -> bool:
     return iou(a, b) > nms_iou or inside_share(a, b) >= SAME_OBJECT_INSIDE
+
+
+def _drop_parts_of_other_family(detections: list[Detection], notes: list[str]) -> list[Detection]:
+    """A light mostly inside a larger, surer sign is a piece of it (the red rim of a stop sign), and a sign
+    mostly inside a larger, surer light is one of its lamps (a lit amber disc read as a speed limit): each is
+    dropped (``SAME_OBJECT_INSIDE``). Neither family's classifier sees the other's objects whole, so neither can
+    settle this alone."""
+    kept: list[Detection] = []
+    for d in sorted(detections, key=lambda d: -d.conf):
+        whole = next((k for k in kept if k.is_light != d.is_light and _area(k.box) > _area(d.box)
+                      and inside_share(k.box, d.box) >= SAME_OBJECT_INSIDE), None)
+        if whole is None:
+            kept.append(d)
+        else:
+            notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} dropped: part of the {whole.cls} "
+                         f"{whole.conf:.2f} around it")
+    return kept
+
+
+def _area(box: Sequence[float]) -> float:
+    return (box[2] - box[0]) * (box[3] - box[1])
 
 
 def _nms(detections: list[Detection], threshold: float) -> list[Detection]:

@@ -1,0 +1,135 @@
+"""Lamp-only light boxes completed to their head, and detections that are parts of an object of the other family
+(both in the second stage)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from tls_assist.config import LIGHT_CLASSIFIER
+from tls_assist.detection import CropClassifier, TwoStageDetector
+from tls_assist.detection.crop_classifier import BACKGROUND
+from tls_assist.detection.light_heads import HEAD_ASPECT, MIN_LAMP_PX, head_hypotheses
+from tls_assist.training.dataset import default_data_root
+from tls_assist.types import ALL_CLASSES, Detection, iou
+
+FLOORS = {c: 0.25 for c in ALL_CLASSES}
+
+
+@pytest.mark.parametrize("box, image_height, expected", [
+    # a 10 px lamp: heads of three lamps with it on top, in the middle, at the bottom
+    ((100, 100, 110, 110), 380, [(100, 100, 110, 130), (100, 90, 110, 120), (100, 80, 110, 110)]),
+    # a lamp with its bloom, taller than wide: the lamp's centre stays the centre of its third
+    ((100, 100, 110, 116), 380, [(100, 103, 110, 133), (100, 93, 110, 123), (100, 83, 110, 113)]),
+    # near the top and bottom of the image the heads are clipped to it
+    ((0, 2, 10, 12), 25, [(0, 2, 10, 25), (0, 0, 10, 22), (0, 0, 10, 12)]),
+    # already head-shaped, or too small a lamp: nothing to complete
+    ((100, 100, 110, 100 + 10 * HEAD_ASPECT), 380, []),
+    ((100, 100, 100 + MIN_LAMP_PX - 1, 100 + MIN_LAMP_PX - 1), 380, []),
+])
+def test_head_hypotheses(box, image_height, expected):
+    assert head_hypotheses(box, image_height) == [pytest.approx(h) for h in expected]
+
+
+class HeadReader:
+    """A light classifier double that reads ``state`` at ``prob`` only from the crop of one head box, and
+    background from anything else; remembers the boxes it was asked about."""
+
+    classes = ["red", "yellow", "green", BACKGROUND]
+    family = frozenset(classes[:-1])
+    path = "head reader"
+
+    def __init__(self, head, state="yellow", prob=0.95):
+        self.head, self.state, self.prob, self.asked = head, state, prob, []
+
+    def probabilities(self, image, boxes):
+        self.asked.extend(boxes)
+        rows = np.zeros((len(boxes), len(self.classes)), np.float32)
+        for row, box in zip(rows, boxes):
+            sure = iou(box, self.head) > 0.9
+            row[self.classes.index(self.state if sure else BACKGROUND)] = self.prob if sure else 1.0
+            row[-1] += 0.0 if not sure else 1.0 - self.prob
+        return rows
+
+
+class Proposals:
+    class_names = list(ALL_CLASSES)
+
+    def __init__(self, found):
+        self.found = found
+
+    def detect(self, image):
+        return list(self.found)
+
+
+LAMP = (100, 100, 110, 110)
+MIDDLE_HEAD = (100, 90, 110, 120)
+
+
+@pytest.mark.parametrize("proposal, reader, expected", [
+    # a lamp-only box read as background: replaced by the head the classifier is sure of, with its state
+    (Detection("red", 0.64, LAMP), HeadReader(MIDDLE_HEAD), [("yellow", MIDDLE_HEAD)]),
+    # the classifier unsure of every head: the lamp stays background and is dropped
+    (Detection("red", 0.64, LAMP), HeadReader(MIDDLE_HEAD, prob=0.6), []),
+    # a head-shaped box the classifier rejects is not stretched further
+    (Detection("red", 0.64, MIDDLE_HEAD), HeadReader((100, 60, 110, 150)), []),
+    # a lamp the classifier accepts keeps its own box
+    (Detection("yellow", 0.64, LAMP), HeadReader(LAMP), [("yellow", LAMP)]),
+])
+def test_lamp_only_boxes_are_completed_to_a_head_the_classifier_is_sure_of(proposal, reader, expected):
+    two = TwoStageDetector(Proposals([proposal]), [reader], FLOORS)
+    got, notes = two.detect_explained(np.zeros((380, 640, 3), np.uint8))
+    assert [(d.cls, d.box) for d in got] == [(c, pytest.approx(b)) for c, b in expected]
+    assert any("completed to its head" in n for n in notes) == bool(expected and expected[0][1] != proposal.box)
+
+
+def test_only_background_lamps_of_the_light_family_are_completed():
+    sign_reader = HeadReader(MIDDLE_HEAD)
+    sign_reader.classes = ["stop", "speed_30", "speed_90", BACKGROUND]
+    sign_reader.state, sign_reader.family = "stop", frozenset(sign_reader.classes[:-1])
+    two = TwoStageDetector(Proposals([Detection("stop", 0.64, LAMP)]), [sign_reader], FLOORS)
+    assert two.detect(np.zeros((380, 640, 3), np.uint8)) == []
+    assert sign_reader.asked == [LAMP]  # a sign's box is never stretched into a head
+
+
+needs_data = pytest.mark.skipif(not (Path(default_data_root()) / "carla_od" / "images").is_dir(),
+                                reason="no CARLA pack")
+
+
+@needs_data
+def test_the_shipped_classifier_completes_a_real_amber_lamp():
+    """Town02 (held out) renders an amber lamp as a bloom over a 6 px head; the detector boxed only the bloom.
+    The shipped classifier calls that crop background, and the head around it yellow."""
+    image = cv2.cvtColor(cv2.imread(str(Path(default_data_root()) / "carla_od/images/Town02_003000.jpg")),
+                         cv2.COLOR_BGR2RGB)
+    head = (373.0, 157.0, 379.0, 186.0)  # the labelled head (label sheets: yellow)
+    bloom = (372.7, 163.8, 382.9, 179.1)  # the detector's proposal of it
+    classifier = CropClassifier(LIGHT_CLASSIFIER)
+    assert classifier.classes[int(np.argmax(classifier.probabilities(image, [bloom])[0]))] == BACKGROUND
+    two = TwoStageDetector(Proposals([Detection("yellow", 0.4, bloom)]), [classifier], FLOORS)
+    [light] = two.detect(image)
+    assert light.cls == "yellow" and iou(light.box, head) >= 0.5
+
+
+@pytest.mark.parametrize("found, kept", [
+    # a sign inside a larger, surer light is one of its lamps
+    ([Detection("yellow", 0.87, (372, 157, 383, 188)), Detection("speed_30", 0.44, (372, 166, 383, 180))],
+     ["yellow"]),
+    # ... but not inside a less sure one: both stay, the relevance and ranking stages see both
+    ([Detection("yellow", 0.40, (372, 157, 383, 188)), Detection("speed_30", 0.44, (372, 166, 383, 180))],
+     ["speed_30", "yellow"]),
+    # a light inside a larger, surer sign is a piece of it
+    ([Detection("stop", 0.9, (100, 100, 140, 140)), Detection("red", 0.5, (110, 104, 118, 124))], ["stop"]),
+    # a surer light inside a sign stays, and so does the sign
+    ([Detection("stop", 0.4, (100, 100, 140, 140)), Detection("red", 0.5, (110, 104, 118, 124))], ["red", "stop"]),
+    # side by side on one pole: neither is a part of the other
+    ([Detection("stop", 0.9, (100, 100, 140, 140)), Detection("red", 0.5, (100, 40, 112, 98))], ["stop", "red"]),
+])
+def test_a_detection_inside_a_surer_object_of_the_other_family_is_part_of_it(found, kept):
+    two = TwoStageDetector(Proposals(found), [], FLOORS)
+    got, notes = two.detect_explained(np.zeros((380, 640, 3), np.uint8))
+    assert [d.cls for d in got] == kept
+    assert len([n for n in notes if "part of the" in n]) == len(found) - len(kept)
