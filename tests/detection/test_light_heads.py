@@ -1,5 +1,4 @@
-"""Lamp-only light boxes completed to their head, and detections that are parts of an object of the other family
-(both in the second stage)."""
+"""Lamp-only light boxes completed to their head by the second stage."""
 
 from __future__ import annotations
 
@@ -112,24 +111,3 @@ def test_the_shipped_classifier_completes_a_real_amber_lamp():
     two = TwoStageDetector(Proposals([Detection("yellow", 0.4, bloom)]), [classifier], FLOORS)
     [light] = two.detect(image)
     assert light.cls == "yellow" and iou(light.box, head) >= 0.5
-
-
-@pytest.mark.parametrize("found, kept", [
-    # a sign inside a larger, surer light is one of its lamps
-    ([Detection("yellow", 0.87, (372, 157, 383, 188)), Detection("speed_30", 0.44, (372, 166, 383, 180))],
-     ["yellow"]),
-    # ... but not inside a less sure one: both stay, the relevance and ranking stages see both
-    ([Detection("yellow", 0.40, (372, 157, 383, 188)), Detection("speed_30", 0.44, (372, 166, 383, 180))],
-     ["speed_30", "yellow"]),
-    # a light inside a larger, surer sign is a piece of it
-    ([Detection("stop", 0.9, (100, 100, 140, 140)), Detection("red", 0.5, (110, 104, 118, 124))], ["stop"]),
-    # a surer light inside a sign stays, and so does the sign
-    ([Detection("stop", 0.4, (100, 100, 140, 140)), Detection("red", 0.5, (110, 104, 118, 124))], ["red", "stop"]),
-    # side by side on one pole: neither is a part of the other
-    ([Detection("stop", 0.9, (100, 100, 140, 140)), Detection("red", 0.5, (100, 40, 112, 98))], ["stop", "red"]),
-])
-def test_a_detection_inside_a_surer_object_of_the_other_family_is_part_of_it(found, kept):
-    two = TwoStageDetector(Proposals(found), [], FLOORS)
-    got, notes = two.detect_explained(np.zeros((380, 640, 3), np.uint8))
-    assert [d.cls for d in got] == kept
-    assert len([n for n in notes if "part of the" in n]) == len(found) - len(kept)

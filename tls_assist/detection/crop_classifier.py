@@ -6,8 +6,8 @@ limits (a 30 read as 90 at 80 px) and fires on red patches of walls. A small cla
 sign, at a fixed resolution, with a ``background`` class, settles both: each detection of the classifier's
 family is relabelled with the classifier's class (or dropped as background) and scored with the geometric mean
 of the two confidences. A light box the light classifier rejects is tried as the lamp of a whole head first
-(:mod:`tls_assist.detection.light_heads`), and a detection inside a larger, surer object of the other family is
-dropped as a part of it. The classifier's ONNX metadata carries its class names, crop size and context.
+(:mod:`tls_assist.detection.light_heads`). The classifier's ONNX metadata carries its class names, crop size
+and context.
 """
 
 from __future__ import annotations
@@ -109,8 +109,7 @@ class TwoStageDetector:
         found, notes = detect_explained(self.inner, image)
         for classifier in self.classifiers:
             found = self._refine(image, found, classifier, notes)
-        found = [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)]
-        return _drop_parts_of_other_family(found, notes), notes
+        return [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)], notes
 
     def _refine(self, image: np.ndarray, found: list[Detection], classifier: CropClassifier,
                 notes: list[str]) -> list[Detection]:
@@ -181,27 +180,6 @@ SAME_OBJECT_INSIDE = 0.8
 
 def _same_object(a: Sequence[float], b: Sequence[float], nms_iou: float) -> bool:
     return iou(a, b) > nms_iou or inside_share(a, b) >= SAME_OBJECT_INSIDE
-
-
-def _drop_parts_of_other_family(detections: list[Detection], notes: list[str]) -> list[Detection]:
-    """A light mostly inside a larger, surer sign is a piece of it (the red rim of a stop sign), and a sign
-    mostly inside a larger, surer light is one of its lamps (a lit amber disc read as a speed limit): each is
-    dropped (``SAME_OBJECT_INSIDE``). Neither family's classifier sees the other's objects whole, so neither can
-    settle this alone."""
-    kept: list[Detection] = []
-    for d in sorted(detections, key=lambda d: -d.conf):
-        whole = next((k for k in kept if k.is_light != d.is_light and _area(k.box) > _area(d.box)
-                      and inside_share(k.box, d.box) >= SAME_OBJECT_INSIDE), None)
-        if whole is None:
-            kept.append(d)
-        else:
-            notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} dropped: part of the {whole.cls} "
-                         f"{whole.conf:.2f} around it")
-    return kept
-
-
-def _area(box: Sequence[float]) -> float:
-    return (box[2] - box[0]) * (box[3] - box[1])
 
 
 def _nms(detections: list[Detection], threshold: float) -> list[Detection]:
