@@ -11,7 +11,7 @@ import pytest
 from tls_assist.config import LIGHT_CLASSIFIER
 from tls_assist.detection import CropClassifier, TwoStageDetector
 from tls_assist.detection.crop_classifier import BACKGROUND
-from tls_assist.detection.light_heads import HEAD_ASPECT, MIN_LAMP_PX, head_hypotheses
+from tls_assist.detection.light_heads import HEAD_ASPECT, MAX_COMPLETIONS, MIN_LAMP_PX, head_hypotheses
 from tls_assist.training.dataset import default_data_root
 from tls_assist.types import ALL_CLASSES, Detection, iou
 
@@ -73,6 +73,8 @@ MIDDLE_HEAD = (100, 90, 110, 120)
     (Detection("red", 0.64, LAMP), HeadReader(MIDDLE_HEAD), [("yellow", MIDDLE_HEAD)]),
     # the classifier unsure of every head: the lamp stays background and is dropped
     (Detection("red", 0.64, LAMP), HeadReader(MIDDLE_HEAD, prob=0.6), []),
+    # a proposal under the floor the detector alone reports at is not worth the crops
+    (Detection("red", 0.2, LAMP), HeadReader(MIDDLE_HEAD), []),
     # a head-shaped box the classifier rejects is not stretched further
     (Detection("red", 0.64, MIDDLE_HEAD), HeadReader((100, 60, 110, 150)), []),
     # a lamp the classifier accepts keeps its own box
@@ -111,3 +113,13 @@ def test_the_shipped_classifier_completes_a_real_amber_lamp():
     two = TwoStageDetector(Proposals([Detection("yellow", 0.4, bloom)]), [classifier], FLOORS)
     [light] = two.detect(image)
     assert light.cls == "yellow" and iou(light.box, head) >= 0.5
+
+
+def test_at_most_max_completions_lamps_a_frame_are_tried_the_surest_first():
+    lamps = [Detection("red", 0.3 + 0.1 * i, (100 + 20 * i, 100, 110 + 20 * i, 110))
+             for i in range(MAX_COMPLETIONS + 2)]
+    reader = HeadReader(MIDDLE_HEAD)
+    TwoStageDetector(Proposals(lamps), [reader], FLOORS).detect(np.zeros((380, 640, 3), np.uint8))
+    completed = reader.asked[len(lamps):]  # after the one crop per proposal, three heads per lamp tried
+    assert len(completed) == 3 * MAX_COMPLETIONS
+    assert {h[0] for h in completed} == {d.box[0] for d in lamps[-MAX_COMPLETIONS:]}

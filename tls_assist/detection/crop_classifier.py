@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from tls_assist.detection.base import detect_explained
-from tls_assist.detection.light_heads import MIN_HEAD_PROB, head_hypotheses
+from tls_assist.detection.light_heads import MAX_COMPLETIONS, MIN_HEAD_PROB, head_hypotheses
 from tls_assist.errors import ModelError
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES, Detection, inside_share, iou
 
@@ -139,12 +139,16 @@ class TwoStageDetector:
 
 def _complete_heads(image: np.ndarray, family: list[Detection], probs: np.ndarray, classifier: CropClassifier,
                     notes: list[str], floors: Mapping[str, float]) -> tuple[list[Detection], np.ndarray]:
-    """Each lamp-only light box the classifier calls background is replaced by the head around it that the
-    classifier reads as a light with the highest probability, if that is at least ``MIN_HEAD_PROB``
-    (:mod:`tls_assist.detection.light_heads`)."""
+    """Each lamp-only light box the detector alone would report (at its floor) and the classifier calls
+    background is replaced by the head around it that the classifier reads as a light with the highest
+    probability, if that is at least ``MIN_HEAD_PROB`` (:mod:`tls_assist.detection.light_heads`); the
+    ``MAX_COMPLETIONS`` surest such boxes of a frame are tried. Weaker proposals need the classifier's support to
+    be reported at all, and a lamp the classifier does not recognise gives none."""
     background = classifier.classes.index(BACKGROUND)
-    candidates = [(i, heads) for i, d in enumerate(family) if int(np.argmax(probs[i])) == background
+    candidates = [(i, heads) for i, d in enumerate(family)
+                  if d.conf >= floors[d.cls] and int(np.argmax(probs[i])) == background
                   for heads in [head_hypotheses(d.box, image.shape[0])] if heads]
+    candidates = sorted(candidates, key=lambda c: -family[c[0]].conf)[:MAX_COMPLETIONS]
     if not candidates:
         return family, probs
     head_probs = classifier.probabilities(image, [h for _, heads in candidates for h in heads])
@@ -159,9 +163,8 @@ def _complete_heads(image: np.ndarray, family: list[Detection], probs: np.ndarra
             continue
         d = family[i]
         family[i], probs[i] = Detection(d.cls, d.conf, heads[best]), rows[best]
-        if d.conf >= floors[d.cls]:
-            notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} was a lamp only: completed to its head "
-                         f"({classifier.classes[int(np.argmax(rows[best]))]} {light[best]:.2f})")
+        notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} was a lamp only: completed to its head "
+                     f"({classifier.classes[int(np.argmax(rows[best]))]} {light[best]:.2f})")
     return family, probs
 
 

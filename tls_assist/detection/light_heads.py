@@ -25,6 +25,10 @@ LAMPS = 3
 #: boxed shorter than its label)
 MIN_LAMP_PX = 5.0
 
+#: most boxes completed per frame, the surest first: each costs the classifier three crops (~1-2 ms each on
+#: the 2-core CPU); the held-out town's frames hold 0-4 rejected lamp boxes the detector alone would report
+MAX_COMPLETIONS = 3
+
 #: the classifier's probability of a light state that a completed head needs: the completion rescues a box the
 #: classifier has already rejected, so only a sure reading of the whole head overturns that (the held-out
 #: town's amber heads read 0.97; the windows and foliage completed into heads 0.46-0.54)
