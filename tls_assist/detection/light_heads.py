@@ -21,8 +21,8 @@ HEAD_ASPECT = 2.5
 LAMPS = 3
 
 #: narrowest lamp box completed, px: a head of three narrower lamps is under 15 px tall, a blur of a few pixels
-#: the classifier cannot be sure of (on the held-out town the two 4 px lamps completed were a pole and a head
-#: boxed shorter than its label)
+#: the classifier cannot be sure of (on the held-out town the two 4 px lamps completed were a pole and a 10 px
+#: head completed taller than its label)
 MIN_LAMP_PX = 5.0
 
 #: most boxes completed per frame, the surest first: each costs the classifier three crops (~1-2 ms each on
