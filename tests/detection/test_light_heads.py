@@ -123,3 +123,18 @@ def test_at_most_max_completions_lamps_a_frame_are_tried_the_surest_first():
     completed = reader.asked[len(lamps):]  # after the one crop per proposal, three heads per lamp tried
     assert len(completed) == 3 * MAX_COMPLETIONS
     assert {h[0] for h in completed} == {d.box[0] for d in lamps[-MAX_COMPLETIONS:]}
+
+
+@needs_data
+def test_the_shipped_pipeline_tells_the_agent_of_the_held_out_amber_light():
+    """End to end, shipped config: the frame's only light is the amber head above; without head completion the
+    frame had no light at all (the lamp's bloom was background to the light classifier)."""
+    from tls_assist.config import load_config
+    from tls_assist.pipeline import Pipeline
+
+    image = cv2.cvtColor(cv2.imread(str(Path(default_data_root()) / "carla_od/images/Town02_003000.jpg")),
+                         cv2.COLOR_BGR2RGB)
+    result = Pipeline(load_config()).step(image)
+    assert result.error is None and result.light_raw == "yellow"
+    assert "yellow" in result.light_message.lower() or "amber" in result.light_message.lower()
+    assert any("completed to its head" in r for r in result.reasons)
