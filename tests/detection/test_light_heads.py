@@ -138,3 +138,14 @@ def test_the_shipped_pipeline_tells_the_agent_of_the_held_out_amber_light():
     assert result.error is None and result.light_raw == "yellow"
     assert "yellow" in result.light_message.lower() or "amber" in result.light_message.lower()
     assert any("completed to its head" in r for r in result.reasons)
+
+
+@pytest.mark.parametrize("conf, completed", [(0.2, False), (0.3, True)])
+def test_an_evaluation_at_a_low_floor_completes_the_lamps_the_pipeline_completes(conf, completed):
+    """`tls-assist eval` asks for everything down to a low floor (for AP) and passes the operating thresholds:
+    which lamps are completed follows the latter, as in the pipeline."""
+    low = {c: 0.001 for c in ALL_CLASSES}
+    two = TwoStageDetector(Proposals([Detection("red", conf, LAMP)]), [HeadReader(MIDDLE_HEAD)], low,
+                           operating=FLOORS)
+    got = two.detect(np.zeros((380, 640, 3), np.uint8))
+    assert [d.box for d in got if d.cls == "yellow"] == ([pytest.approx(MIDDLE_HEAD)] if completed else [])

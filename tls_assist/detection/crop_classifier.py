@@ -82,10 +82,13 @@ class TwoStageDetector:
     everything else passes through unchanged. Same interface as the detector it wraps."""
 
     def __init__(self, detector, classifiers: Sequence[CropClassifier], thresholds: Mapping[str, float],
-                 nms_iou: float = 0.5) -> None:
+                 nms_iou: float = 0.5, operating: Mapping[str, float] | None = None) -> None:
         """``thresholds``: the confidence floor of each class in the output. A detection of a classifier's family
         scores sqrt(detector conf x classifier prob), so the wrapped detector should propose down to the square
-        of these floors (:func:`proposal_thresholds`); any other class is held to its floor as it passes."""
+        of these floors (:func:`proposal_thresholds`); any other class is held to its floor as it passes.
+        ``operating``: the thresholds of actual use (default ``thresholds``), which decide which rejected lamp
+        boxes are completed to a head; an evaluation that asks for everything down to a low floor for its AP
+        passes them, so that it measures what the pipeline does."""
         self.inner = detector
         self.classifiers = list(classifiers)
         families = [c.family for c in self.classifiers]
@@ -95,6 +98,7 @@ class TwoStageDetector:
         self.nms_iou = nms_iou
         self.class_names = detector.class_names
         self._floor = {c: float(thresholds.get(c, math.inf)) for f in families for c in f}
+        self._operating = {c: float((operating or thresholds).get(c, math.inf)) for f in families for c in f}
         self._pass_floor = {c: float(v) for c, v in thresholds.items()}
 
     def __getattr__(self, name: str):  # session facts (provider, input shape) of the wrapped detector
@@ -118,7 +122,7 @@ class TwoStageDetector:
             return found
         probs = classifier.probabilities(image, [d.box for d in family])
         if classifier.family <= frozenset(LIGHT_STATES):
-            family, probs = _complete_heads(image, family, probs, classifier, notes, self._floor)
+            family, probs = _complete_heads(image, family, probs, classifier, notes, self._operating)
         relabelled = []
         for d, p in zip(family, probs):
             k = int(np.argmax(p))
@@ -139,7 +143,7 @@ class TwoStageDetector:
 
 def _complete_heads(image: np.ndarray, family: list[Detection], probs: np.ndarray, classifier: CropClassifier,
                     notes: list[str], floors: Mapping[str, float]) -> tuple[list[Detection], np.ndarray]:
-    """Each lamp-only light box the detector alone would report (at its floor) and the classifier calls
+    """Each lamp-only light box the detector alone would report (at ``floors``) and the classifier calls
     background is replaced by the head around it that the classifier reads as a light with the highest
     probability, if that is at least ``MIN_HEAD_PROB`` (:mod:`tls_assist.detection.light_heads`); the
     ``MAX_COMPLETIONS`` surest such boxes of a frame are tried. Weaker proposals need the classifier's support to

@@ -14,22 +14,23 @@ from tls_assist.types import LIGHT_STATES
 
 def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Mapping[str, float], nms_iou: float,
                     lamp_look_windows: int = 0, lamp_look_zoom: float = 1.5, lamp_look_rows: float = 1.0,
-                    cover_floors: Mapping[str, float] | None = None, *, min_side: int = 0, coarse_factor: int = 0):
+                    operating: Mapping[str, float] | None = None, *, min_side: int = 0, coarse_factor: int = 0):
     """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower) with its coarse pass
     for objects too large for it (``coarse_factor`` > 1, :class:`CoarsePassDetector`) and, on frames with a
     longest side under ``min_side``, a view enlarged toward it (at most 2x) for small objects
     (:class:`EnlargingDetector`; 0 = never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then
-    the crop classifiers holding each class to ``floors``. ``cover_floors`` (default ``floors``): see
-    :class:`LampLookDetector`."""
+    the crop classifiers holding each class to ``floors``. ``operating`` (default ``floors``): the thresholds of
+    actual use where ``floors`` are lower (an evaluation's AP run), see :class:`LampLookDetector` and
+    :class:`TwoStageDetector`."""
     if coarse_factor > 1:
         detector = CoarsePassDetector(detector, coarse_factor)
     if min_side > 0:
         detector = EnlargingDetector(detector, min_side)
+    operating = floors if operating is None else operating
     if lamp_look_windows > 0 and any(c in LIGHT_STATES for c in detector.class_names):
-        detector = LampLookDetector(detector, lamp_look_windows, lamp_look_zoom, lamp_look_rows,
-                                    floors if cover_floors is None else cover_floors)
+        detector = LampLookDetector(detector, lamp_look_windows, lamp_look_zoom, lamp_look_rows, operating)
     if classifiers:
-        detector = TwoStageDetector(detector, classifiers, floors, nms_iou)
+        detector = TwoStageDetector(detector, classifiers, floors, nms_iou, operating)
     return detector
 
 
