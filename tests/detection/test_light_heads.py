@@ -73,8 +73,8 @@ MIDDLE_HEAD = (100, 90, 110, 120)
     (Detection("red", 0.64, LAMP), HeadReader(MIDDLE_HEAD), [("yellow", MIDDLE_HEAD)]),
     # the classifier unsure of every head: the lamp stays background and is dropped
     (Detection("red", 0.64, LAMP), HeadReader(MIDDLE_HEAD, prob=0.6), []),
-    # a proposal under the floor the detector alone reports at is not worth the crops
-    (Detection("red", 0.2, LAMP), HeadReader(MIDDLE_HEAD), []),
+    # a weak proposal (the pipeline proposes down to the square of the floor) completed and scored as usual
+    (Detection("red", 0.09, LAMP), HeadReader(MIDDLE_HEAD, prob=1.0), [("yellow", MIDDLE_HEAD)]),
     # a head-shaped box the classifier rejects is not stretched further
     (Detection("red", 0.64, MIDDLE_HEAD), HeadReader((100, 60, 110, 150)), []),
     # a lamp the classifier accepts keeps its own box
@@ -140,7 +140,7 @@ def test_the_shipped_pipeline_tells_the_agent_of_the_held_out_amber_light():
     assert any("completed to its head" in r for r in result.reasons)
 
 
-@pytest.mark.parametrize("conf, completed", [(0.2, False), (0.3, True)])
+@pytest.mark.parametrize("conf, completed", [(0.05, False), (0.07, True)])  # the pipeline proposes down to 0.0625
 def test_an_evaluation_at_a_low_floor_completes_the_lamps_the_pipeline_completes(conf, completed):
     """`tls-assist eval` asks for everything down to a low floor (for AP) and passes the operating thresholds:
     which lamps are completed follows the latter, as in the pipeline."""
@@ -149,3 +149,5 @@ def test_an_evaluation_at_a_low_floor_completes_the_lamps_the_pipeline_completes
                            operating=FLOORS)
     got = two.detect(np.zeros((380, 640, 3), np.uint8))
     assert [d.box for d in got if d.cls == "yellow"] == ([pytest.approx(MIDDLE_HEAD)] if completed else [])
+    # the lamp itself stays background when it is not completed: nothing is reported at all
+    assert len(got) == int(completed)

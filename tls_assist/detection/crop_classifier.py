@@ -86,9 +86,9 @@ class TwoStageDetector:
         """``thresholds``: the confidence floor of each class in the output. A detection of a classifier's family
         scores sqrt(detector conf x classifier prob), so the wrapped detector should propose down to the square
         of these floors (:func:`proposal_thresholds`); any other class is held to its floor as it passes.
-        ``operating``: the thresholds of actual use (default ``thresholds``), which decide which rejected lamp
-        boxes are completed to a head; an evaluation that asks for everything down to a low floor for its AP
-        passes them, so that it measures what the pipeline does."""
+        ``operating``: the thresholds of actual use (default ``thresholds``), whose proposals are the rejected
+        lamp boxes tried as heads; an evaluation that asks for everything down to a low floor for its AP passes
+        them, so that it measures what the pipeline does."""
         self.inner = detector
         self.classifiers = list(classifiers)
         families = [c.family for c in self.classifiers]
@@ -143,14 +143,14 @@ class TwoStageDetector:
 
 def _complete_heads(image: np.ndarray, family: list[Detection], probs: np.ndarray, classifier: CropClassifier,
                     notes: list[str], floors: Mapping[str, float]) -> tuple[list[Detection], np.ndarray]:
-    """Each lamp-only light box the detector alone would report (at ``floors``) and the classifier calls
-    background is replaced by the head around it that the classifier reads as a light with the highest
-    probability, if that is at least ``MIN_HEAD_PROB`` (:mod:`tls_assist.detection.light_heads`); the
-    ``MAX_COMPLETIONS`` surest such boxes of a frame are tried. Weaker proposals need the classifier's support to
-    be reported at all, and a lamp the classifier does not recognise gives none."""
+    """Each lamp-only light box the classifier calls background is replaced by the head around it that the
+    classifier reads as a light with the highest probability, if that is at least ``MIN_HEAD_PROB``
+    (:mod:`tls_assist.detection.light_heads`); the ``MAX_COMPLETIONS`` surest such boxes of a frame are tried,
+    among the proposals the pipeline makes at the operating ``floors`` (down to their square,
+    :func:`proposal_thresholds`), whatever lower floor an evaluation proposes at."""
     background = classifier.classes.index(BACKGROUND)
     candidates = [(i, heads) for i, d in enumerate(family)
-                  if d.conf >= floors[d.cls] and int(np.argmax(probs[i])) == background
+                  if d.conf >= floors[d.cls] ** 2 and int(np.argmax(probs[i])) == background
                   for heads in [head_hypotheses(d.box, image.shape[0])] if heads]
     candidates = sorted(candidates, key=lambda c: -family[c[0]].conf)[:MAX_COMPLETIONS]
     if not candidates:

@@ -25,8 +25,8 @@ LAMPS = 3
 #: head completed taller than its label)
 MIN_LAMP_PX = 5.0
 
-#: most boxes completed per frame, the surest first: each costs the classifier three crops (~1-2 ms each on
-#: the 2-core CPU); the held-out town's frames hold 0-4 rejected lamp boxes the detector alone would report
+#: most boxes tried per frame, the surest first: each costs the classifier three crops (~1-2 ms each on the
+#: 2-core CPU), and the held-out town's frames hold 0.7 rejected lamp boxes on average, up to 13
 MAX_COMPLETIONS = 3
 
 #: the classifier's probability of a light state that a completed head needs: the completion rescues a box the
