@@ -21,6 +21,9 @@ from tls_assist.integrations.client import Notice, ServiceError, TlsAssistClient
 from tls_assist.integrations.service import serve_main
 
 RED = (light("red", 100), light("red", 400))
+#: socket timeout of the clients of tests that are not about timeouts: on a loaded machine a session's first
+#: step (opening it) can take longer than the client's 1 s default, and that is not what they test
+PATIENT_S = 10.0
 
 
 def raw_request(address, method, path, body=None, headers=None):
@@ -42,7 +45,8 @@ def views():
 def test_session_lifecycle_statistics_and_health():
     detector = always(*RED, sign("speed_60"))
     with running_service(detector) as (address, state):
-        client = TlsAssistClient(address, mode="tls", overrides={"messages.phrases": "lmdrive"})
+        client = TlsAssistClient(address, mode="tls", overrides={"messages.phrases": "lmdrive"},
+                                 timeout_s=PATIENT_S)
         opened = client.open()
         assert opened["created"] is True and client.rig["front"] == {"yaw": 0.0, "fov": 100.0, "width": 1200,
                                                                      "height": 900}
@@ -85,7 +89,8 @@ def test_each_session_has_its_own_temporal_state():
 
     detector = PerSession()
     with running_service(detector) as (address, _):
-        a, b = TlsAssistClient(address, session="route-a"), TlsAssistClient(address, session="route-b")
+        a = TlsAssistClient(address, session="route-a", timeout_s=PATIENT_S)
+        b = TlsAssistClient(address, session="route-b", timeout_s=PATIENT_S)
         front = views()[0]
         out = {"a": [], "b": []}
         for _ in range(3):
@@ -212,7 +217,7 @@ def test_client_rejects_unusable_frames_without_asking():
 
 def test_client_reopens_a_session_the_service_lost():
     with running_service(always(*RED)) as (address, state):
-        client = TlsAssistClient(address, session="lost")
+        client = TlsAssistClient(address, session="lost", timeout_s=PATIENT_S)
         front = views()[0]
         assert client.step(front, colour_order="bgr").ok
         state.sessions.clear()  # e.g. the service was restarted
