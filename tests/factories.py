@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from tls_assist.types import Detection
+from tls_assist.types import ALL_CLASSES, Detection
 
 
 def det(cls: str, conf: float = 0.9, box: tuple[float, float, float, float] = (100, 100, 110, 125)) -> Detection:
@@ -31,3 +31,15 @@ def head(lamps: list[tuple[float, tuple[int, int, int]]], h: int = 30, w: int = 
     for fy, hsv in lamps:
         cv2.circle(img, (w // 2, int(fy * h)), max(1, w // 4), hsv_colour(*hsv), -1)
     return img
+
+
+class FixedDetector:
+    """A detector double that reports the same detections for every image."""
+
+    class_names = list(ALL_CLASSES)
+
+    def __init__(self, found):
+        self.found = found
+
+    def detect(self, image):
+        return list(self.found)

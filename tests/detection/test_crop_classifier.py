@@ -5,6 +5,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+from factories import FixedDetector
 
 from tls_assist.config import INT8_MODEL, SIGN_CLASSIFIER
 from tls_assist.detection import CropClassifier, OnnxDetector, TwoStageDetector
@@ -44,16 +45,6 @@ class FixedClassifier:
 
 
 FLOORS = {c: 0.25 for c in ALL_CLASSES}
-
-
-class FixedDetector:
-    class_names = list(ALL_CLASSES)
-
-    def __init__(self, found):
-        self.found = found
-
-    def detect(self, image):
-        return list(self.found)
 
 
 @pytest.mark.parametrize("det, probs, expected", [

@@ -7,6 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from factories import FixedDetector
 
 from tls_assist.config import LIGHT_CLASSIFIER
 from tls_assist.detection import CropClassifier, TwoStageDetector
@@ -54,16 +55,6 @@ class HeadReader:
         return rows
 
 
-class Proposals:
-    class_names = list(ALL_CLASSES)
-
-    def __init__(self, found):
-        self.found = found
-
-    def detect(self, image):
-        return list(self.found)
-
-
 LAMP = (100, 100, 110, 110)
 MIDDLE_HEAD = (100, 90, 110, 120)
 
@@ -81,7 +72,7 @@ MIDDLE_HEAD = (100, 90, 110, 120)
     (Detection("yellow", 0.64, LAMP), HeadReader(LAMP), [("yellow", LAMP)]),
 ])
 def test_lamp_only_boxes_are_completed_to_a_head_the_classifier_is_sure_of(proposal, reader, expected):
-    two = TwoStageDetector(Proposals([proposal]), [reader], FLOORS)
+    two = TwoStageDetector(FixedDetector([proposal]), [reader], FLOORS)
     got, notes = two.detect_explained(np.zeros((380, 640, 3), np.uint8))
     assert [(d.cls, d.box) for d in got] == [(c, pytest.approx(b)) for c, b in expected]
     assert any("completed to its head" in n for n in notes) == bool(expected and expected[0][1] != proposal.box)
@@ -91,7 +82,7 @@ def test_only_background_lamps_of_the_light_family_are_completed():
     sign_reader = HeadReader(MIDDLE_HEAD)
     sign_reader.classes = ["stop", "speed_30", "speed_90", BACKGROUND]
     sign_reader.state, sign_reader.family = "stop", frozenset(sign_reader.classes[:-1])
-    two = TwoStageDetector(Proposals([Detection("stop", 0.64, LAMP)]), [sign_reader], FLOORS)
+    two = TwoStageDetector(FixedDetector([Detection("stop", 0.64, LAMP)]), [sign_reader], FLOORS)
     assert two.detect(np.zeros((380, 640, 3), np.uint8)) == []
     assert sign_reader.asked == [LAMP]  # a sign's box is never stretched into a head
 
@@ -110,7 +101,7 @@ def test_the_shipped_classifier_completes_a_real_amber_lamp():
     bloom = (372.7, 163.8, 382.9, 179.1)  # the detector's proposal of it
     classifier = CropClassifier(LIGHT_CLASSIFIER)
     assert classifier.classes[int(np.argmax(classifier.probabilities(image, [bloom])[0]))] == BACKGROUND
-    two = TwoStageDetector(Proposals([Detection("yellow", 0.4, bloom)]), [classifier], FLOORS)
+    two = TwoStageDetector(FixedDetector([Detection("yellow", 0.4, bloom)]), [classifier], FLOORS)
     [light] = two.detect(image)
     assert light.cls == "yellow" and iou(light.box, head) >= 0.5
 
@@ -119,7 +110,7 @@ def test_at_most_max_completions_lamps_a_frame_are_tried_the_surest_first():
     lamps = [Detection("red", 0.3 + 0.1 * i, (100 + 20 * i, 100, 110 + 20 * i, 110))
              for i in range(MAX_COMPLETIONS + 2)]
     reader = HeadReader(MIDDLE_HEAD)
-    TwoStageDetector(Proposals(lamps), [reader], FLOORS).detect(np.zeros((380, 640, 3), np.uint8))
+    TwoStageDetector(FixedDetector(lamps), [reader], FLOORS).detect(np.zeros((380, 640, 3), np.uint8))
     completed = reader.asked[len(lamps):]  # after the one crop per proposal, three heads per lamp tried
     assert len(completed) == 3 * MAX_COMPLETIONS
     assert {h[0] for h in completed} == {d.box[0] for d in lamps[-MAX_COMPLETIONS:]}
@@ -145,7 +136,7 @@ def test_an_evaluation_at_a_low_floor_completes_the_lamps_the_pipeline_completes
     """`tls-assist eval` asks for everything down to a low floor (for AP) and passes the operating thresholds:
     which lamps are completed follows the latter, as in the pipeline."""
     low = {c: 0.001 for c in ALL_CLASSES}
-    two = TwoStageDetector(Proposals([Detection("red", conf, LAMP)]), [HeadReader(MIDDLE_HEAD)], low,
+    two = TwoStageDetector(FixedDetector([Detection("red", conf, LAMP)]), [HeadReader(MIDDLE_HEAD)], low,
                            operating=FLOORS)
     got = two.detect(np.zeros((380, 640, 3), np.uint8))
     assert [d.box for d in got if d.cls == "yellow"] == ([pytest.approx(MIDDLE_HEAD)] if completed else [])
