@@ -98,7 +98,8 @@ class TwoStageDetector:
         self.nms_iou = nms_iou
         self.class_names = detector.class_names
         self._floor = {c: float(thresholds.get(c, math.inf)) for f in families for c in f}
-        self._operating = {c: float((operating or thresholds).get(c, math.inf)) for f in families for c in f}
+        # the proposals a pipeline at the operating thresholds makes: the lamp boxes tried as heads
+        self._completion_floor = proposal_thresholds(operating or thresholds, self.classifiers)
         self._pass_floor = {c: float(v) for c, v in thresholds.items()}
 
     def __getattr__(self, name: str):  # session facts (provider, input shape) of the wrapped detector
@@ -122,7 +123,7 @@ class TwoStageDetector:
             return found
         probs = classifier.probabilities(image, [d.box for d in family])
         if classifier.family <= frozenset(LIGHT_STATES):
-            family, probs = _complete_heads(image, family, probs, classifier, notes, self._operating)
+            family, probs = _complete_heads(image, family, probs, classifier, notes, self._completion_floor)
         relabelled = []
         for d, p in zip(family, probs):
             k = int(np.argmax(p))
@@ -146,11 +147,11 @@ def _complete_heads(image: np.ndarray, family: list[Detection], probs: np.ndarra
     """Each lamp-only light box the classifier calls background is replaced by the head around it that the
     classifier reads as a light with the highest probability, if that is at least ``MIN_HEAD_PROB``
     (:mod:`tls_assist.detection.light_heads`); the ``MAX_COMPLETIONS`` surest such boxes of a frame are tried,
-    among the proposals the pipeline makes at the operating ``floors`` (down to their square,
-    :func:`proposal_thresholds`), whatever lower floor an evaluation proposes at."""
+    among the proposals at or above ``floors`` (the pipeline's proposal floors, whatever lower floor an
+    evaluation proposes at)."""
     background = classifier.classes.index(BACKGROUND)
     candidates = [(i, heads) for i, d in enumerate(family)
-                  if d.conf >= floors[d.cls] ** 2 and int(np.argmax(probs[i])) == background
+                  if d.conf >= floors.get(d.cls, math.inf) and int(np.argmax(probs[i])) == background
                   for heads in [head_hypotheses(d.box, image.shape[0])] if heads]
     candidates = sorted(candidates, key=lambda c: -family[c[0]].conf)[:MAX_COMPLETIONS]
     if not candidates:

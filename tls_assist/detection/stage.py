@@ -18,10 +18,10 @@ def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Map
     """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower) with its coarse pass
     for objects too large for it (``coarse_factor`` > 1, :class:`CoarsePassDetector`) and, on frames with a
     longest side under ``min_side``, a view enlarged toward it (at most 2x) for small objects
-    (:class:`EnlargingDetector`; 0 = never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then
-    the crop classifiers holding each class to ``floors``. ``operating`` (default ``floors``): the thresholds of
-    actual use where ``floors`` are lower (an evaluation's AP run), see :class:`LampLookDetector` and
-    :class:`TwoStageDetector`."""
+    (:class:`EnlargingDetector`; 0 = never), then the second look at lit lamps (``lamp_look_windows`` > 0 and
+    the detector knows lights), then the crop classifiers holding each class to ``floors``. ``operating``
+    (default ``floors``): the thresholds of actual use where ``floors`` are lower (an evaluation's AP run), see
+    :class:`LampLookDetector` and :class:`TwoStageDetector`."""
     if coarse_factor > 1:
         detector = CoarsePassDetector(detector, coarse_factor)
     if min_side > 0:
