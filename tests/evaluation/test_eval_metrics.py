@@ -212,6 +212,31 @@ def test_sign_targets_use_20px_and_origins():
     assert rep["by_origin"]["gtsrb"]["stop"]["recall"] == 0.0
 
 
+SIGN_TARGETS_BESIDE_LIGHTS = """
+from tls_assist.evaluation.metrics import ImageData, check_targets, evaluate
+from tls_assist.types import ALL_CLASSES
+light, sign = (0, 0, 10, 30), (100, 0, 130, 30)
+c = {n: i for i, n in enumerate(ALL_CLASSES)}
+im = ImageData.make([light, sign], [c["red"], c["stop"]], [light, sign], [0.9, 0.9], [c["red"], c["stop"]],
+                    gt_origin=["carla", "icon"])
+rep = evaluate([im], list(ALL_CLASSES), {n: 0.25 for n in ALL_CLASSES})
+print(sorted(t["key"] for t in check_targets(rep, None) if t["key"].startswith("sign_f1_icon")))
+"""
+
+
+@pytest.mark.parametrize("hash_seed", ["0", "1", "2", "3"])
+def test_icon_sign_targets_do_not_depend_on_string_hashing(hash_seed):
+    # lights and icon signs share ICON_ORIGINS; the origin a class is scored on once came from a set, so the
+    # icon targets vanished under some interpreters' hash seeds
+    import os
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", SIGN_TARGETS_BESIDE_LIGHTS], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONHASHSEED": hash_seed}, check=True).stdout
+    assert out.strip() == "['sign_f1_icon:stop']"
+
+
 def test_empty_input_gives_undefined_not_errors():
     rep = report([])
     assert rep["groups"]["all"]["recall"] is None and rep["classes"]["red"]["ap50"] is None

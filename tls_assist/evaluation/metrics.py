@@ -520,19 +520,20 @@ def check_targets(report: Mapping[str, Any], latency_median_ms: float | None = N
     if m is not None:
         names = list(report["classes"])
         origins = set(m.gt_origin.tolist()) - {""}
-        icon = [o for o in origins if o in ICON_ORIGINS]
-        real = [o for o in origins if o in REAL_ORIGINS]
-        for key, label, target, subset in (("sign_f1_icon", "icon composites", 0.95, icon),
-                                           ("sign_f1_real", "real-crop composites", 0.90, real)):
+        for key, label, target, subset in (("sign_f1_icon", "icon composites", 0.95, ICON_ORIGINS),
+                                           ("sign_f1_real", "real-crop composites", 0.90, REAL_ORIGINS)):
             for s in SIGN_CLASSES:
                 if s not in names or (key == "sign_f1_real" and not origins and s not in REAL_SIGN_CLASSES):
                     continue
                 c = names.index(s)
                 if origins:
-                    if not subset:
+                    # the first origin, in the tuple's order, with GT of this class: a set's order changes
+                    # with the interpreter's string hashing, and lights share the "carla" origin
+                    origin = next((o for o in subset if ((m.gt_cls == c) & (m.gt_origin == o)).any()), None)
+                    if origin is None:
                         continue
-                    r = origin_counts(m, c, subset[0], 20.0)
-                    note = f"origin {subset[0]}"
+                    r = origin_counts(m, c, origin, 20.0)
+                    note = f"origin {origin}"
                 else:
                     r = report["sign_min20"][s]
                     note = "sign origin not recorded in the labels: all composites of this class"
