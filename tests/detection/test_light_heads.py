@@ -129,6 +129,9 @@ def test_the_shipped_pipeline_tells_the_agent_of_the_held_out_amber_light():
     assert result.error is None and result.light_raw == "yellow"
     assert "yellow" in result.light_message.lower() or "amber" in result.light_message.lower()
     assert any("completed to its head" in r for r in result.reasons)
+    # the detector also proposed the round amber lamp as a sign, which the sign classifier read as a 30 limit
+    assert not any(d.cls.startswith("speed") for d in result.detections)
+    assert any("dropped: the lamp of the yellow head" in r for r in result.reasons)
 
 
 @pytest.mark.parametrize("conf, completed", [(0.05, False), (0.07, True)])  # the pipeline proposes down to 0.0625
@@ -142,3 +145,52 @@ def test_an_evaluation_at_a_low_floor_completes_the_lamps_the_pipeline_completes
     assert [d.box for d in got if d.cls == "yellow"] == ([pytest.approx(MIDDLE_HEAD)] if completed else [])
     # the lamp itself stays background when it is not completed: nothing is reported at all
     assert len(got) == int(completed)
+
+
+class SignReader:
+    """A sign classifier double that reads every crop as ``sign`` at 0.9."""
+
+    classes = ["stop", "speed_30", BACKGROUND]
+    family = frozenset(classes[:-1])
+    path = "sign reader"
+
+    def __init__(self, sign="speed_30"):
+        self.sign = sign
+
+    def probabilities(self, image, boxes):
+        rows = np.zeros((len(boxes), len(self.classes)), np.float32)
+        rows[:, self.classes.index(self.sign)] = 0.9
+        rows[:, -1] = 0.1
+        return rows
+
+
+ELSEWHERE = (300, 100, 312, 112)
+
+
+@pytest.mark.parametrize("lights, reader, floors, signs_left", [
+    # the lamp completed to a head: the sign the detector also saw on the lamp is that lamp
+    ([Detection("red", 0.64, LAMP)], HeadReader(MIDDLE_HEAD), FLOORS, [ELSEWHERE]),
+    # no head completed (the classifier unsure of every head): the sign stays
+    ([Detection("red", 0.64, LAMP)], HeadReader(MIDDLE_HEAD, prob=0.6), FLOORS, [LAMP, ELSEWHERE]),
+    # a light read from its own box is no proof against the sign (a red head's box around a sign on its pole)
+    ([Detection("yellow", 0.64, MIDDLE_HEAD)], HeadReader(MIDDLE_HEAD), FLOORS, [LAMP, ELSEWHERE]),
+    # a completed head too weak to be reported at the operating threshold proves nothing either
+    ([Detection("red", 0.07, LAMP)], HeadReader(MIDDLE_HEAD, prob=0.8), FLOORS, [LAMP, ELSEWHERE]),
+])
+def test_signs_on_the_lamp_of_a_completed_head_are_dropped(lights, reader, floors, signs_left):
+    signs = [Detection("stop", 0.5, LAMP), Detection("stop", 0.5, ELSEWHERE)]
+    two = TwoStageDetector(FixedDetector(lights + signs), [SignReader(), reader], floors)
+    got, notes = two.detect_explained(np.zeros((380, 640, 3), np.uint8))
+    assert sorted(d.box for d in got if d.cls == "speed_30") == sorted(signs_left)
+    assert any("dropped: the lamp of the" in n for n in notes) == (len(signs_left) == 1)
+
+
+def test_an_evaluation_at_a_low_floor_drops_the_lamp_signs_the_pipeline_drops():
+    """At a low floor a completed head under the operating threshold is still reported (for AP), but the sign on
+    its lamp stays, as in the pipeline."""
+    low = {c: 0.001 for c in ALL_CLASSES}
+    lights = [Detection("red", 0.07, LAMP)]  # completed (>= 0.0625), reported at sqrt(0.07 x 0.8) = 0.24 < 0.25
+    two = TwoStageDetector(FixedDetector(lights + [Detection("stop", 0.5, LAMP)]),
+                           [SignReader(), HeadReader(MIDDLE_HEAD, prob=0.8)], low, operating=FLOORS)
+    got = two.detect(np.zeros((380, 640, 3), np.uint8))
+    assert {d.cls for d in got} == {"yellow", "speed_30"}

@@ -6,8 +6,8 @@ limits (a 30 read as 90 at 80 px) and fires on red patches of walls. A small cla
 sign, at a fixed resolution, with a ``background`` class, settles both: each detection of the classifier's
 family is relabelled with the classifier's class (or dropped as background) and scored with the geometric mean
 of the two confidences. A light box the light classifier rejects is tried as the lamp of a whole head first
-(:mod:`tls_assist.detection.light_heads`). The classifier's ONNX metadata carries its class names, crop size
-and context.
+(:mod:`tls_assist.detection.light_heads`), and a sign on the lamp of a head so completed is that lamp. The
+classifier's ONNX metadata carries its class names, crop size and context.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 from tls_assist.detection.base import detect_explained
 from tls_assist.detection.light_heads import MAX_COMPLETIONS, MIN_HEAD_PROB, head_hypotheses
 from tls_assist.errors import ModelError
-from tls_assist.types import ALL_CLASSES, LIGHT_STATES, Detection, inside_share, iou
+from tls_assist.types import ALL_CLASSES, LIGHT_STATES, SIGN_CLASSES, Detection, inside_share, iou
 
 BACKGROUND = "background"
 
@@ -99,7 +99,8 @@ class TwoStageDetector:
         self.class_names = detector.class_names
         self._floor = {c: float(thresholds.get(c, math.inf)) for f in families for c in f}
         # the proposals a pipeline at the operating thresholds makes: the lamp boxes tried as heads
-        self._completion_floor = proposal_thresholds(operating or thresholds, self.classifiers)
+        self._operating = {c: float(v) for c, v in (operating or thresholds).items()}
+        self._completion_floor = proposal_thresholds(self._operating, self.classifiers)
         self._pass_floor = {c: float(v) for c, v in thresholds.items()}
 
     def __getattr__(self, name: str):  # session facts (provider, input shape) of the wrapped detector
@@ -112,20 +113,26 @@ class TwoStageDetector:
         """The detections and what the second stage changed among those the detector alone would have reported
         (relabelled, or dropped as background), for the frame's reasons."""
         found, notes = detect_explained(self.inner, image)
+        heads: list[Detection] = []
         for classifier in self.classifiers:
-            found = self._refine(image, found, classifier, notes)
+            found = self._refine(image, found, classifier, notes, heads)
+        found = _without_lamp_signs(found, heads, notes)
         return [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)], notes
 
     def _refine(self, image: np.ndarray, found: list[Detection], classifier: CropClassifier,
-                notes: list[str]) -> list[Detection]:
+                notes: list[str], heads: list[Detection]) -> list[Detection]:
+        """``found`` with ``classifier``'s family relabelled; the completed heads reported at the operating
+        thresholds are added to ``heads``."""
         family = [d for d in found if d.cls in classifier.family]
         if not family:
             return found
         probs = classifier.probabilities(image, [d.box for d in family])
+        completed: set[int] = set()
         if classifier.family <= frozenset(LIGHT_STATES):
-            family, probs = _complete_heads(image, family, probs, classifier, notes, self._completion_floor)
+            family, probs, completed = _complete_heads(image, family, probs, classifier, notes,
+                                                       self._completion_floor)
         relabelled = []
-        for d, p in zip(family, probs):
+        for i, (d, p) in enumerate(zip(family, probs)):
             k = int(np.argmax(p))
             name = classifier.classes[k]
             reportable = d.conf >= self._floor[d.cls]
@@ -138,26 +145,29 @@ class TwoStageDetector:
                 notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} relabelled {name} ({p[k]:.2f})")
             if conf >= self._floor[name]:
                 relabelled.append(Detection(name, min(conf, 1.0), d.box))
+                if i in completed and conf >= self._operating.get(name, math.inf):
+                    heads.append(relabelled[-1])
         kept = _nms(relabelled, self.nms_iou)
         return sorted([d for d in found if d.cls not in classifier.family] + kept, key=lambda d: -d.conf)
 
 
 def _complete_heads(image: np.ndarray, family: list[Detection], probs: np.ndarray, classifier: CropClassifier,
-                    notes: list[str], floors: Mapping[str, float]) -> tuple[list[Detection], np.ndarray]:
+                    notes: list[str], floors: Mapping[str, float]) -> tuple[list[Detection], np.ndarray, set[int]]:
     """Each lamp-only light box the classifier calls background is replaced by the head around it that the
     classifier reads as a light with the highest probability, if that is at least ``MIN_HEAD_PROB``
     (:mod:`tls_assist.detection.light_heads`); the ``MAX_COMPLETIONS`` surest such boxes of a frame are tried,
     among the proposals at or above ``floors`` (the pipeline's proposal floors, whatever lower floor an
-    evaluation proposes at)."""
+    evaluation proposes at). Also returns the indices of the boxes completed."""
     background = classifier.classes.index(BACKGROUND)
     candidates = [(i, heads) for i, d in enumerate(family)
                   if d.conf >= floors.get(d.cls, math.inf) and int(np.argmax(probs[i])) == background
                   for heads in [head_hypotheses(d.box, image.shape[0])] if heads]
     candidates = sorted(candidates, key=lambda c: -family[c[0]].conf)[:MAX_COMPLETIONS]
     if not candidates:
-        return family, probs
+        return family, probs, set()
     head_probs = classifier.probabilities(image, [h for _, heads in candidates for h in heads])
     family, probs = list(family), probs.copy()
+    completed = set()
     start = 0
     for i, heads in candidates:
         rows = head_probs[start:start + len(heads)]
@@ -168,9 +178,27 @@ def _complete_heads(image: np.ndarray, family: list[Detection], probs: np.ndarra
             continue
         d = family[i]
         family[i], probs[i] = Detection(d.cls, d.conf, heads[best]), rows[best]
+        completed.add(i)
         notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} was a lamp only: completed to its head "
                      f"({classifier.classes[int(np.argmax(rows[best]))]} {light[best]:.2f})")
-    return family, probs
+    return family, probs, completed
+
+
+def _without_lamp_signs(found: list[Detection], heads: Sequence[Detection], notes: list[str]) -> list[Detection]:
+    """``found`` less the signs lying inside a completed head (``SAME_OBJECT_INSIDE``): the detector proposed
+    the head's lamp as a sign too (a round amber lamp read as a speed limit), and the light classifier, seeing
+    the whole head, is sure it is a light."""
+    if not heads:
+        return found
+    kept = []
+    for d in found:
+        on = [h for h in heads if inside_share(d.box, h.box) >= SAME_OBJECT_INSIDE] if d.cls in SIGN_CLASSES else []
+        if not on:
+            kept.append(d)
+        else:
+            notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} dropped: the lamp of the {on[0].cls} head "
+                         f"completed around it")
+    return kept
 
 
 def proposal_thresholds(thresholds: Mapping[str, float], classifiers: Sequence[CropClassifier]) -> dict[str, float]:
