@@ -83,6 +83,11 @@ class PreprocessingConfig:
         450, "panorama row of the front camera's optical axis; above the centre keeps overhead lights in the crop"
     )
     min_view_std: float = param(2.0, "a view whose pixel standard deviation is below this is blank and unusable")
+    dark_below: float = param(
+        100.0, "a frame whose 99th-percentile luminance (0-255) is below this is underexposed and brightened "
+        "toward 200, at most 4x (real photos at dusk or against the sun; CARLA's daylight frames are never: their "
+        "lowest is 145); 0 = off"
+    )
     rig: RigConfig = field(default_factory=RigConfig)
 
 
@@ -243,6 +248,8 @@ class PipelineConfig:
         if not 1.0 <= self.detection.lamp_look_zoom <= 4.0:
             raise ConfigError(f"detection.lamp_look_zoom must lie in [1, 4], got {self.detection.lamp_look_zoom}")
         pre = self.preprocessing
+        if not 0.0 <= pre.dark_below <= 255.0:
+            raise ConfigError(f"preprocessing.dark_below must lie in [0, 255] (0 = off), got {pre.dark_below}")
         if pre.output_height < 32 or pre.output_width < 32 or not 0 <= pre.horizon_row < pre.output_height:
             raise ConfigError("preprocessing.output_height/width must be >= 32 and horizon_row inside the panorama")
         return self

@@ -146,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
         lamp_look_zoom=det.lamp_look_zoom,
         lamp_look_rows=look_rows,
         rows=rows,
+        dark_below=config.preprocessing.dark_below,
         classifiers=[c for c in (_classifier(args.sign_classifier, det, "signs"),
                                  _classifier(args.light_classifier, det, "lights")) if c],
     )

@@ -42,6 +42,7 @@ class EvalSettings:
     lamp_look_windows: int = 0  # the second look at lit lamps (detection.lamp_look_windows; 0 = off)
     lamp_look_zoom: float = 1.5
     lamp_look_rows: float = 1.0
+    dark_below: float = 0.0  # underexposed frames brightened as preprocessing does (preprocessing.dark_below; 0 = off)
 
     def to_json(self) -> dict[str, Any]:
         return {"thresholds": self.thresholds, "imgsz": self.imgsz, "min_imgsz": self.min_imgsz,
@@ -51,20 +52,26 @@ class EvalSettings:
                 "latency_warmup": self.latency_warmup, "limit": self.limit,
                 "contact_sheets": self.contact_sheets, "classifiers": self.classifiers,
                 "rows": self.rows, "lamp_look_windows": self.lamp_look_windows, "lamp_look_zoom": self.lamp_look_zoom,
-                "lamp_look_rows": self.lamp_look_rows}
+                "lamp_look_rows": self.lamp_look_rows, "dark_below": self.dark_below}
 
 
 def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: int = MAX_DET,
-            limit: int | None = None, progress: bool = False) -> tuple[list[ImageData], np.ndarray | None, list]:
-    """Detections and GT of every image, classes as indices into ``detector.model_classes``.
-    Returns (images, first RGB image, list of (h, w))."""
+            limit: int | None = None, progress: bool = False, dark_below: float = 0.0
+            ) -> tuple[list[ImageData], np.ndarray | None, list, int]:
+    """Detections and GT of every image, classes as indices into ``detector.model_classes``; underexposed
+    images brightened first, as the pipeline's preprocessing does (``dark_below``).
+    Returns (images, first RGB image, list of (h, w), how many images were brightened)."""
     from tqdm import tqdm
+
+    from tls_assist.preprocessing.exposure import brighten_if_dark
 
     index = {c: i for i, c in enumerate(detector.model_classes)}
     samples = dataset.samples[:limit] if limit else dataset.samples
-    out, sizes, first = [], [], None
+    out, sizes, first, brightened = [], [], None, 0
     for sample in tqdm(samples, unit="img", file=sys.stderr, disable=not progress, dynamic_ncols=True):
         image, gt = sample.load()
+        image, why = brighten_if_dark(image, dark_below)
+        brightened += bool(why)
         if first is None:
             first = image
         sizes.append(image.shape[:2])
@@ -74,7 +81,7 @@ def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: 
         origins = None if sample.origins is None else [o for o, k in zip(sample.origins, keep) if k]
         out.append(ImageData.make(gt[keep], g_cls[keep], [d.box for d in dets], [d.conf for d in dets],
                                   [index[d.cls] for d in dets], origins, sample.image_path.name))
-    return out, first, sizes
+    return out, first, sizes, brightened
 
 
 def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettings) -> dict[str, Any]:
@@ -94,8 +101,8 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
                                settings.lamp_look_zoom, settings.lamp_look_rows, operating,
                                min_side=settings.min_imgsz, coarse_factor=settings.coarse_factor)
     cmap = map_classes(dataset, classes)
-    images, first, sizes = predict(detector, dataset, cmap.to_model, settings.max_det, settings.limit,
-                                   settings.progress)
+    images, first, sizes, brightened = predict(detector, dataset, cmap.to_model, settings.max_det, settings.limit,
+                                               settings.progress, settings.dark_below)
     report = evaluate(images, classes, operating, settings.ap_method)
     sheets = None
     if settings.contact_sheets:
@@ -128,6 +135,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
         "classes": classes,
         "class_notes": cmap.notes(),
         "frame_sizes": sorted({f"{h}x{w}" for h, w in sizes}),
+        "brightened": brightened,
         "metrics": json_ready(report),
         "latency": latency,
         "panorama_median_ms": pano_ms,

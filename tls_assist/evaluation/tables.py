@@ -156,12 +156,16 @@ def render(results: Mapping[str, Any]) -> str:
         "* second look at lit lamps: " + (f"up to {s['lamp_look_windows']} windows per frame, enlarged "
                                           f"{s['lamp_look_zoom']}x, top {s['lamp_look_rows']} of the frame"
                                           if s.get("lamp_look_windows") else "off"),
+        "* underexposed frames: " + (f"brightened when their 99th-percentile luminance is under {s['dark_below']:g}, "
+                                     "as the pipeline's preprocessing does" if s.get("dark_below") else "seen as they are"),
         "### Models (Table I)",
         overall_table(results),
     ]
     for m in results["models"]:
         parts += [f"### {m['name']}: `{m['model']}`"]
         parts += [f"* {n}" for n in m.get("class_notes", [])]
+        if m.get("brightened"):
+            parts += [f"* {m['brightened']} underexposed frame(s) brightened"]
         parts += ["#### Per class", class_table(m),
                   "#### By object height (px of the evaluated image): recall by GT height, precision by "
                   "prediction height, value (count)", bucket_table(m),

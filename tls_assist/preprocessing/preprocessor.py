@@ -19,6 +19,7 @@ import numpy as np
 from tls_assist.config import PreprocessingConfig
 from tls_assist.errors import ConfigError, InputError
 from tls_assist.preprocessing.colour import to_rgb
+from tls_assist.preprocessing.exposure import brighten_if_dark
 from tls_assist.preprocessing.feature import FeatureStitcher
 from tls_assist.preprocessing.geometric import GeometricStitcher
 from tls_assist.types import VIEW_FALLBACK, VIEW_SINGLE, VIEW_STITCHED, PreparedFrame
@@ -55,7 +56,14 @@ class Preprocessor:
         - only ``front`` given, or ``multi_view`` off: the front view in RGB, its size unchanged (view "single");
         - all three given and usable: the stitched panorama, output_height x output_width (view "stitched");
         - otherwise: the front view, with ``reasons`` saying why it was not stitched (view "fallback").
+
+        An underexposed result is brightened (``dark_below``, see ``exposure.py``), with a reason.
         """
+        frame = self._assemble(front, left, right)
+        image, why = brighten_if_dark(frame.image, self.config.dark_below)
+        return frame if not why else PreparedFrame(image, frame.view, frame.reasons + (why,))
+
+    def _assemble(self, front: Any, left: Any, right: Any) -> PreparedFrame:
         cfg = self.config
         front_rgb = self._front(front)
         if not cfg.multi_view or (left is None and right is None):
