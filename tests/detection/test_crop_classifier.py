@@ -126,6 +126,25 @@ def test_each_classifier_refines_its_own_family():
     assert [(d.cls, round(d.conf, 3)) for d in got] == [("stop", 0.8)]  # the "green" window was background
 
 
+@pytest.mark.parametrize("second, second_probs, kept", [
+    # a lamp read yellow inside the surer green head: the same head, which shows one state
+    ((2, 12, 8, 20), [0, 1, 0, 0], [("green", (0, 0, 8, 20))]),
+    # a red box overlapping the head by IoU > 0.5: the same head
+    ((0, 2, 8, 20), [1, 0, 0, 0], [("green", (0, 0, 8, 20))]),
+    # a head beside it, in another state: both stay
+    ((10, 0, 18, 20), [1, 0, 0, 0], [("green", (0, 0, 8, 20)), ("red", (10, 0, 18, 20))]),
+])
+def test_a_light_box_inside_a_surer_head_is_that_head_whatever_its_state(second, second_probs, kept):
+    class HeadClassifier(FixedClassifier):
+        classes = ["red", "yellow", "green", BACKGROUND]
+        family = frozenset(classes[:-1])
+
+    found = [Detection("green", 0.81, (0, 0, 8, 20)), Detection("red", 0.64, second)]
+    two = TwoStageDetector(FixedDetector(found), [HeadClassifier([[0, 0, 1, 0], second_probs])], FLOORS)
+    got = two.detect(np.zeros((48, 48, 3), np.uint8))
+    assert [(d.cls, d.box) for d in got] == kept
+
+
 def test_two_classifiers_of_one_family_are_refused():
     with pytest.raises(ModelError, match="same classes"):
         TwoStageDetector(FixedDetector([]), [FixedClassifier([]), FixedClassifier([])], FLOORS)

@@ -147,7 +147,8 @@ class TwoStageDetector:
                 relabelled.append(Detection(name, min(conf, 1.0), d.box))
                 if i in completed and conf >= self._operating.get(name, math.inf):
                     heads.append(relabelled[-1])
-        kept = _nms(relabelled, self.nms_iou)
+        # one head shows one state: a lamp box inside a surer head box is that head, whatever state it was read
+        kept = _nms(relabelled, self.nms_iou, across_classes=classifier.family <= frozenset(LIGHT_STATES))
         return sorted([d for d in found if d.cls not in classifier.family] + kept, key=lambda d: -d.conf)
 
 
@@ -218,11 +219,12 @@ def _same_object(a: Sequence[float], b: Sequence[float], nms_iou: float) -> bool
     return iou(a, b) > nms_iou or inside_share(a, b) >= SAME_OBJECT_INSIDE
 
 
-def _nms(detections: list[Detection], threshold: float) -> list[Detection]:
-    """Per-class greedy NMS: two boxes of a sign the detector gave two classes may now share one, and a box
-    mostly inside a more confident box of its class (or around one) is that object (``SAME_OBJECT_INSIDE``)."""
+def _nms(detections: list[Detection], threshold: float, across_classes: bool = False) -> list[Detection]:
+    """Per-class greedy NMS (across all classes with ``across_classes``): two boxes of a sign the detector gave
+    two classes may now share one, and a box mostly inside a more confident box of its class (or around one) is
+    that object (``SAME_OBJECT_INSIDE``)."""
     kept: list[Detection] = []
     for d in sorted(detections, key=lambda d: -d.conf):
-        if all(k.cls != d.cls or not _same_object(k.box, d.box, threshold) for k in kept):
+        if all((k.cls != d.cls and not across_classes) or not _same_object(k.box, d.box, threshold) for k in kept):
             kept.append(d)
     return kept
