@@ -85,8 +85,8 @@ class PreprocessingConfig:
     min_view_std: float = param(2.0, "a view whose pixel standard deviation is below this is blank and unusable")
     dark_below: float = param(
         100.0, "a frame whose 99th-percentile luminance (0-255) is below this is underexposed and brightened "
-        "toward 200, at most 4x (real photos at dusk or against the sun; CARLA's daylight frames are never: their "
-        "lowest is 145); 0 = off"
+        "toward 200, at most 4x, each pixel's hue kept (real photos at dusk or in shade; CARLA's daylight frames are "
+        "never: their lowest is 145); 0 = off"
     )
     rig: RigConfig = field(default_factory=RigConfig)
 

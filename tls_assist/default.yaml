@@ -17,7 +17,7 @@ preprocessing:
   horizon_row: 450
   # a view whose pixel standard deviation is below this is blank and unusable
   min_view_std: 2.0
-  # a frame whose 99th-percentile luminance (0-255) is below this is underexposed and brightened toward 200, at most 4x (real photos at dusk or against the sun; CARLA's daylight frames are never: their lowest is 145); 0 = off
+  # a frame whose 99th-percentile luminance (0-255) is below this is underexposed and brightened toward 200, at most 4x, each pixel's hue kept (real photos at dusk or in shade; CARLA's daylight frames are never: their lowest is 145); 0 = off
   dark_below: 100.0
   rig:
     left:

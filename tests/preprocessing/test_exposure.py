@@ -58,6 +58,17 @@ def test_brightening_keeps_the_colours_ratios():
     assert tuple(out[0, 0]) == (160, 80, 0)
 
 
+@pytest.mark.parametrize("pixel, expected", [
+    ((255, 60, 40), (255, 60, 40)),  # a lit red lamp at night: clipping channels apart would make it pale yellow
+    ((100, 30, 20), (255, 76, 51)),  # brightened as far as its brightest channel allows, hue kept
+])
+def test_pixels_that_would_clip_keep_their_hue(pixel, expected):
+    image = np.full((100, 100, 3), 20, np.uint8)  # a night scene: gain 4
+    image[:3, :3] = pixel
+    out, why = brighten_if_dark(image, 100)
+    assert "4.0x" in why and tuple(out[0, 0]) == expected and tuple(out[50, 50]) == (80, 80, 80)
+
+
 def test_the_preprocessor_brightens_a_dark_frame_and_says_so():
     dark = frame(40)
     out = Preprocessor(PreprocessingConfig()).prepare(dark)

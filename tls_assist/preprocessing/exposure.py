@@ -4,8 +4,8 @@ The detectors learned daylight CARLA frames, whose brightest pixels are near whi
 luminance is at least 145 in every frame of the CARLA pack). Real photographs are not always so: of the GTSRB
 sign crops the pipeline missed, a third are nearly black (99th percentile under 80: dusk, shade, a sign against
 the sun), and the detector finds most of them once they are brightened. So a frame whose 99th percentile is
-under ``dark_below`` is scaled by one gain (colours keep their ratios) that brings it to ``TARGET_P99``, at most
-``MAX_GAIN``. A night scene with lit lamps or headlights keeps its bright pixels and is left alone.
+under ``dark_below`` is scaled by one gain that brings it to ``TARGET_P99``, at most ``MAX_GAIN``, lowered per
+pixel where a channel would pass 255, so that every pixel keeps its hue (a lit lamp in a night scene stays red).
 """
 
 from __future__ import annotations
@@ -42,5 +42,18 @@ def brighten_if_dark(image: np.ndarray, dark_below: float) -> tuple[np.ndarray, 
     if p99 >= dark_below:
         return image, ""
     gain = min(MAX_GAIN, TARGET_P99 / max(p99, 1))
-    return (cv2.convertScaleAbs(image, alpha=gain),
+    return (_scaled_keeping_hue(image, gain),
             f"underexposed (99th-percentile luminance {p99} < {dark_below:g}): brightened {gain:.1f}x")
+
+
+def _scaled_keeping_hue(image: np.ndarray, gain: float) -> np.ndarray:
+    """``image`` x ``gain``, each pixel's gain lowered so that its brightest channel just reaches 255: clipping
+    channels apart would turn a lit red lamp (255, 60, 40) in a night scene into a pale yellow (255, 240, 160)."""
+    out = cv2.convertScaleAbs(image, alpha=gain)
+    # in a dark frame few pixels are bright enough to clip: only those are recomputed (~3 ms on a panorama)
+    r, g, b = cv2.split(image)
+    clipping = np.flatnonzero(cv2.max(cv2.max(r, g), b).ravel() * gain > 255.0)
+    if clipping.size:
+        pixels = image.reshape(-1, 3)[clipping].astype(np.float32)
+        out.reshape(-1, 3)[clipping] = np.rint(pixels * (255.0 / pixels.max(axis=1, keepdims=True)))
+    return out
