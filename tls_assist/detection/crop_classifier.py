@@ -127,8 +127,9 @@ class TwoStageDetector:
         if not family:
             return found
         probs = classifier.probabilities(image, [d.box for d in family])
+        lights = classifier.family <= frozenset(LIGHT_STATES)
         completed: set[int] = set()
-        if classifier.family <= frozenset(LIGHT_STATES):
+        if lights:
             family, probs, completed = _complete_heads(image, family, probs, classifier, notes,
                                                        self._completion_floor)
         relabelled = []
@@ -148,7 +149,7 @@ class TwoStageDetector:
                 if i in completed and conf >= self._operating.get(name, math.inf):
                     heads.append(relabelled[-1])
         # one head shows one state: a lamp box inside a surer head box is that head, whatever state it was read
-        kept = _nms(relabelled, self.nms_iou, across_classes=classifier.family <= frozenset(LIGHT_STATES))
+        kept = _nms(relabelled, self.nms_iou, across_classes=lights)
         return sorted([d for d in found if d.cls not in classifier.family] + kept, key=lambda d: -d.conf)
 
 

@@ -14,13 +14,14 @@ import argparse
 import csv
 import json
 import sys
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import cv2
 
-#: the packs, the class folders they hold, and which field of a frame's result names the photo's object
+#: the packs and the field of a frame's result that names a photo's object
 PACKS = {"gtsrb_crops": "sign", "tl_crops": "light"}
 
 
@@ -45,6 +46,17 @@ def photos(data_root: Path) -> list[Photo]:
     out = [Photo("gtsrb_crops", r["cls"], gtsrb / r["file"], (r["cls"], r["track"]) in held_out) for r in rows]
     with open(tl / "manifest.csv", newline="") as fh:
         out += [Photo("tl_crops", r["cls"], tl / r["file"], r["package_split"] == "test") for r in csv.DictReader(fh)]
+    return out
+
+
+def first_of_each_class(chosen: Sequence[Photo], limit: int) -> list[Photo]:
+    """The first ``limit`` photos of each pack's class, in order."""
+    taken: Counter = Counter()
+    out = []
+    for photo in chosen:
+        taken[photo.pack, photo.cls] += 1
+        if taken[photo.pack, photo.cls] <= limit:
+            out.append(photo)
     return out
 
 
@@ -95,8 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         pipeline = Pipeline.from_config(a.config, **overrides)
         chosen = photos(a.data_root or Path(default_data_root()))
         if a.limit is not None:
-            chosen = [p for i, p in enumerate(chosen)
-                      if sum(q.cls == p.cls and q.pack == p.pack for q in chosen[:i]) < a.limit]
+            chosen = first_of_each_class(chosen, a.limit)
         table = score(pipeline, chosen)
     except (TlsAssistError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
