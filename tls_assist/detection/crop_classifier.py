@@ -115,24 +115,25 @@ class TwoStageDetector:
         found, notes = detect_explained(self.inner, image)
         heads: list[Detection] = []
         for classifier in self.classifiers:
-            found = self._refine(image, found, classifier, notes, heads)
+            found, completed = self._refine(image, found, classifier, notes)
+            heads += completed
         found = _without_lamp_signs(found, heads, notes)
         return [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)], notes
 
     def _refine(self, image: np.ndarray, found: list[Detection], classifier: CropClassifier,
-                notes: list[str], heads: list[Detection]) -> list[Detection]:
-        """``found`` with ``classifier``'s family relabelled; the completed heads reported at the operating
-        thresholds are added to ``heads``."""
+                notes: list[str]) -> tuple[list[Detection], list[Detection]]:
+        """``found`` with ``classifier``'s family relabelled, and the completed heads among them that are reported
+        at the operating thresholds."""
         family = [d for d in found if d.cls in classifier.family]
         if not family:
-            return found
+            return found, []
         probs = classifier.probabilities(image, [d.box for d in family])
         lights = classifier.family <= frozenset(LIGHT_STATES)
         completed: set[int] = set()
         if lights:
             family, probs, completed = _complete_heads(image, family, probs, classifier, notes,
                                                        self._completion_floor)
-        relabelled = []
+        relabelled, heads = [], []
         for i, (d, p) in enumerate(zip(family, probs)):
             k = int(np.argmax(p))
             name = classifier.classes[k]
@@ -150,7 +151,7 @@ class TwoStageDetector:
                     heads.append(relabelled[-1])
         # one head shows one state: a lamp box inside a surer head box is that head, whatever state it was read
         kept = _nms(relabelled, self.nms_iou, across_classes=lights)
-        return sorted([d for d in found if d.cls not in classifier.family] + kept, key=lambda d: -d.conf)
+        return sorted([d for d in found if d.cls not in classifier.family] + kept, key=lambda d: -d.conf), heads
 
 
 def _complete_heads(image: np.ndarray, family: list[Detection], probs: np.ndarray, classifier: CropClassifier,
