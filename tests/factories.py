@@ -5,7 +5,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from tls_assist.detection.stage import StageOptions
 from tls_assist.types import ALL_CLASSES, Detection
+
+#: the second look as shipped (detection.lamp_look_*), every other layer of the stage off
+LAMP_LOOK = StageOptions(lamp_look_windows=8, lamp_look_zoom=1.5, lamp_look_rows=0.65)
 
 
 def det(cls: str, conf: float = 0.9, box: tuple[float, float, float, float] = (100, 100, 110, 125)) -> Detection:

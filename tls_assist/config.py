@@ -130,6 +130,12 @@ class DetectionConfig:
         "the frame's own: small street scenes hold small objects the detector finds at the scale of its training "
         "frames (640 px wide); larger frames are seen once; at most detection.imgsz is used; 0 = off"
     )
+    focus_imgsz: int = param(
+        0, "frames whose longest side is longer are first seen shrunk to it, and only their small proposals "
+        "(under 100 px tall) at full resolution, in up to 8 windows of 160 px (coarse-to-fine, as AutoFocus): "
+        "about 2.2x faster on a 720x1280 panorama at 640, at some cost in accuracy (see the model card); 0 = every "
+        "frame at full resolution"
+    )
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")
     rows: float = param(
         0.8, "top fraction of each frame the detector sees: lights and signs stand above the road (in the CARLA "
@@ -235,6 +241,9 @@ class PipelineConfig:
             raise ConfigError(f"detection.nms_iou must lie in (0, 1], got {self.detection.nms_iou}")
         if self.detection.coarse_factor < 0:
             raise ConfigError(f"detection.coarse_factor must be >= 0 (0 = off), got {self.detection.coarse_factor}")
+        if self.detection.focus_imgsz != 0 and self.detection.focus_imgsz < 160:
+            raise ConfigError("detection.focus_imgsz must be 0 (off) or at least 160 (a window's side), got "
+                              f"{self.detection.focus_imgsz}")
         if self.detection.min_imgsz < 0:
             raise ConfigError(f"detection.min_imgsz must be >= 0 (0 = off), got {self.detection.min_imgsz}")
         if self.detection.lamp_look_windows < 0:

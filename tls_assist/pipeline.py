@@ -13,7 +13,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from tls_assist.config import PipelineConfig, load_config
-from tls_assist.detection import CropClassifier, Detector, OnnxDetector, detection_stage
+from tls_assist.detection import CropClassifier, Detector, OnnxDetector, StageOptions, detection_stage
 from tls_assist.detection.base import detect_explained
 from tls_assist.detection.crop_classifier import proposal_thresholds
 from tls_assist.errors import InputError, TlsAssistError
@@ -90,10 +90,8 @@ class Pipeline:
         for family, detector in detectors.items():
             by_session.setdefault(id(detector), (detector, []))[1].extend(second[family])
         floors = {**det.light_conf, **det.sign_conf}
-        stages = {key: detection_stage(d, cls, floors, det.nms_iou, det.lamp_look_windows, det.lamp_look_zoom,
-                                       det.lamp_look_rows, min_side=min(det.min_imgsz, det.imgsz),
-                                       coarse_factor=det.coarse_factor)
-                  for key, (d, cls) in by_session.items()}
+        options = StageOptions.from_config(det)
+        stages = {key: detection_stage(d, cls, floors, det.nms_iou, options) for key, (d, cls) in by_session.items()}
         return {family: stages[id(d)] for family, d in detectors.items()}
 
     def warm_up(self, detectors: bool = True) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tls_assist.config import DEFAULT_MODEL
-from tls_assist.detection import CoarsePassDetector, OnnxDetector, detection_stage, layers
+from tls_assist.detection import CoarsePassDetector, OnnxDetector, StageOptions, detection_stage, layers
 from tls_assist.detection.coarse_pass import LARGE_PX
 from tls_assist.detection.lamp_look import LampLookDetector
 from tls_assist.detection.yolo_decode import plan_letterbox
@@ -72,10 +72,11 @@ def test_off_runs_the_first_pass_only():
 
 
 def test_the_stage_puts_the_coarse_pass_next_to_the_session():
-    stage = detection_stage(Session(), [], {c: 0.25 for c in ALL_CLASSES}, 0.5, 8, coarse_factor=8)
+    stage = detection_stage(Session(), [], {c: 0.25 for c in ALL_CLASSES}, 0.5,
+                            StageOptions(lamp_look_windows=8, coarse_factor=8))
     assert [type(d) for d in layers(stage)] == [LampLookDetector, CoarsePassDetector, Session]
     assert not any(isinstance(d, CoarsePassDetector) for d in layers(
-        detection_stage(Session(), [], {c: 0.25 for c in ALL_CLASSES}, 0.5, 8, coarse_factor=0)))
+        detection_stage(Session(), [], {c: 0.25 for c in ALL_CLASSES}, 0.5, StageOptions(lamp_look_windows=8))))
 
 
 def test_a_sign_larger_than_any_trained_on_is_found_with_the_coarse_pass(example_frames):
@@ -92,5 +93,5 @@ def test_a_sign_larger_than_any_trained_on_is_found_with_the_coarse_pass(example
     def big_stops(stage):
         return [d for d in stage.detect(rgb) if d.cls == "stop" and d.box[3] - d.box[1] > 300]
 
-    assert not big_stops(detection_stage(session, [], {}, 0.5, coarse_factor=0))
-    assert big_stops(detection_stage(session, [], {}, 0.5, coarse_factor=8))
+    assert not big_stops(detection_stage(session, [], {}, 0.5))
+    assert big_stops(detection_stage(session, [], {}, 0.5, StageOptions(coarse_factor=8)))

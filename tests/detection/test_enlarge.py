@@ -3,13 +3,16 @@ of the enlarged view's boxes come back, in the frame's pixels."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
 
+from factories import LAMP_LOOK as LOOK
 from tls_assist.config import DEFAULT_MODEL, LIGHT_CLASSIFIER
-from tls_assist.detection import (CropClassifier, EnlargingDetector, OnnxDetector, TwoStageDetector, detection_stage,
-                                  layers)
+from tls_assist.detection import (CropClassifier, EnlargingDetector, OnnxDetector, StageOptions, TwoStageDetector,
+                                  detection_stage, layers)
 from tls_assist.detection.enlarge import SMALL_PX
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES, Detection, iou
 
@@ -60,7 +63,7 @@ def test_the_frame_handed_in_is_not_changed():
 ])
 def test_the_enlarged_view_is_a_proposal_layer_under_the_crop_classifiers(min_side, kinds):
     stage = detection_stage(Recording(), [CropClassifier(LIGHT_CLASSIFIER)], {c: 0.25 for c in ALL_CLASSES}, 0.5,
-                            min_side=min_side)
+                            StageOptions(min_imgsz=min_side))
     assert [type(d) for d in layers(stage)] == kinds
 
 
@@ -81,8 +84,8 @@ def test_the_shipped_stage_on_a_half_size_frame_finds_more_lights_and_keeps_the_
     half = cv2.resize(full, (full.shape[1] // 2, full.shape[0] // 2), interpolation=cv2.INTER_AREA)
     session = OnnxDetector(DEFAULT_MODEL, thresholds, rows=0.8)
     classifiers = [CropClassifier(LIGHT_CLASSIFIER)]
-    plain = detection_stage(session, classifiers, thresholds, 0.5, 8, 1.5, 0.65).detect(half)
-    found = detection_stage(session, classifiers, thresholds, 0.5, 8, 1.5, 0.65, min_side=640).detect(half)
+    plain = detection_stage(session, classifiers, thresholds, 0.5, LOOK).detect(half)
+    found = detection_stage(session, classifiers, thresholds, 0.5, replace(LOOK, min_imgsz=640)).detect(half)
     lights = sum(d.cls in LIGHT_STATES for d in found)
     assert lights >= 1 and lights > sum(d.cls in LIGHT_STATES for d in plain)
     for d in plain:

@@ -7,9 +7,11 @@ import cv2
 import numpy as np
 import pytest
 
+from factories import LAMP_LOOK as LOOK
 from factories import det
 from tls_assist.config import DEFAULT_MODEL, LIGHT_CLASSIFIER
-from tls_assist.detection import CropClassifier, LampLookDetector, OnnxDetector, TwoStageDetector, detection_stage
+from tls_assist.detection import (CropClassifier, LampLookDetector, OnnxDetector, StageOptions, TwoStageDetector,
+                                  detection_stage)
 from tls_assist.detection.lamp_look import INPUT_SIDE, lamp_spots
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES, iou
 
@@ -114,14 +116,14 @@ def test_only_new_lights_are_added_and_explained():
 def test_the_stage_explains_through_the_classifier():
     session = FakeSession(in_windows=[det("red", 0.7, (148, 78, 156, 104))])
     stage = detection_stage(session, [CropClassifier(LIGHT_CLASSIFIER)], {c: 0.25 for c in ALL_CLASSES}, 0.5,
-                            lamp_look_windows=4)
+                            StageOptions(lamp_look_windows=4))
     assert isinstance(stage, TwoStageDetector) and isinstance(stage.inner, LampLookDetector)
     _, notes = stage.detect_explained(scene([LAMP]))
     assert any("second look" in n for n in notes)
-    assert detection_stage(session, [], {}, 0.5, lamp_look_windows=0) is session
+    assert detection_stage(session, [], {}, 0.5, StageOptions(lamp_look_windows=0)) is session
     signs_only = FakeSession()
     signs_only.class_names = ["stop", "yield"]
-    assert detection_stage(signs_only, [], {}, 0.5, lamp_look_windows=8) is signs_only
+    assert detection_stage(signs_only, [], {}, 0.5, StageOptions(lamp_look_windows=8)) is signs_only
 
 
 @pytest.fixture(scope="module")
@@ -174,8 +176,8 @@ def test_eval_keeps_what_the_pipeline_keeps(example_frames):
     operating = {c: 0.25 for c in ALL_CLASSES}
     low = {c: 0.001 for c in ALL_CLASSES}
     in_operation = detection_stage(OnnxDetector(DEFAULT_MODEL, proposal_thresholds(operating, classifiers)),
-                                   classifiers, operating, 0.5, 8, 1.5, 0.65)
-    in_eval = detection_stage(OnnxDetector(DEFAULT_MODEL, low), classifiers, low, 0.5, 8, 1.5, 0.65, operating)
+                                   classifiers, operating, 0.5, LOOK)
+    in_eval = detection_stage(OnnxDetector(DEFAULT_MODEL, low), classifiers, low, 0.5, LOOK, operating)
     looked = 0
     for path in example_frames:
         image = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)

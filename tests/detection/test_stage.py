@@ -2,34 +2,49 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from tls_assist.config import LIGHT_CLASSIFIER
-from tls_assist.detection import CropClassifier, LampLookDetector, TwoStageDetector, detection_stage, layer, layers
+from tls_assist.config import LIGHT_CLASSIFIER, DetectionConfig
+from tls_assist.detection import (CoarsePassDetector, CropClassifier, EnlargingDetector, FocusDetector,
+                                  LampLookDetector, StageOptions, TwoStageDetector, detection_stage, layer, layers)
 from tls_assist.detection.base import detect_explained
 from tls_assist.types import ALL_CLASSES, Detection
 
 
 class Session:
     model_classes = class_names = list(ALL_CLASSES)
-    thresholds = None
+    thresholds = np.full(len(ALL_CLASSES), 0.25, np.float32)
 
     def detect(self, image):
         return []
 
 
-@pytest.mark.parametrize("windows, classifiers, kinds", [
-    (8, True, [TwoStageDetector, LampLookDetector, Session]),
-    (0, True, [TwoStageDetector, Session]),
-    (8, False, [LampLookDetector, Session]),
-    (0, False, [Session]),
+@pytest.mark.parametrize("options, classifiers, kinds", [
+    (StageOptions(lamp_look_windows=8), True, [TwoStageDetector, LampLookDetector, Session]),
+    (StageOptions(), True, [TwoStageDetector, Session]),
+    (StageOptions(lamp_look_windows=8), False, [LampLookDetector, Session]),
+    (StageOptions(), False, [Session]),
+    (StageOptions(focus_imgsz=640), False, [FocusDetector, Session]),
+    (StageOptions(focus_imgsz=640, coarse_factor=8, min_imgsz=640, lamp_look_windows=8), True,
+     [TwoStageDetector, LampLookDetector, EnlargingDetector, CoarsePassDetector, FocusDetector, Session]),
 ])
-def test_layers_outermost_first(windows, classifiers, kinds):
+def test_layers_outermost_first(options, classifiers, kinds):
     second = [CropClassifier(LIGHT_CLASSIFIER)] if classifiers else []
-    stage = detection_stage(Session(), second, {c: 0.25 for c in ALL_CLASSES}, 0.5, windows)
+    stage = detection_stage(Session(), second, {c: 0.25 for c in ALL_CLASSES}, 0.5, options)
     assert [type(d) for d in layers(stage)] == kinds
     assert isinstance(layer(stage, Session), Session)
-    assert (layer(stage, LampLookDetector) is not None) == (windows > 0)
+    assert (layer(stage, LampLookDetector) is not None) == (options.lamp_look_windows > 0)
+
+
+def test_options_from_the_config_cap_what_the_detector_would_undo():
+    shipped = StageOptions.from_config(DetectionConfig())
+    assert shipped == StageOptions(focus_imgsz=0, coarse_factor=8, min_imgsz=640, lamp_look_windows=8,
+                                   lamp_look_zoom=1.5, lamp_look_rows=0.65)
+    small = StageOptions.from_config(DetectionConfig(imgsz=320, rows=0.5))
+    assert small.min_imgsz == 320 and small.lamp_look_rows == 0.5
+    assert set(shipped.to_json()) == {"focus_imgsz", "coarse_factor", "min_imgsz", "lamp_look_windows",
+                                      "lamp_look_zoom", "lamp_look_rows"}
 
 
 class Explaining(Session):

@@ -154,10 +154,14 @@ def test_two_models_give_two_rows_and_json_to_stdout(labelled, capsys):
     (["--data", "{data}", "--model", "/nonexistent/m.onnx"], "model file /nonexistent/m.onnx not found"),
     (["--data", "{data}", "--imgsz", "100", "--model", "{data}"], "multiple of 32"),
     (["--data", "{data}", "--conf", "2", "--model", "{data}"], "--conf must lie in"),
-    (["--data", "{data}", "--lamp-look-windows", "-1", "--model", "{data}"], "--lamp-look-windows must be >= 0"),
-    (["--data", "{data}", "--rows", "0", "--model", "{data}"], "--rows must lie in (0, 1]"),
-    (["--data", "{data}", "--min-imgsz", "-1", "--model", "{data}"], "--min-imgsz must be >= 0"),
-    (["--data", "{data}", "--coarse-factor", "-1", "--model", "{data}"], "--coarse-factor must be >= 0"),
+    (["--data", "{data}", "--lamp-look-windows", "-1", "--model", "{data}"],
+     "--lamp-look-windows: detection.lamp_look_windows must be >= 0"),
+    (["--data", "{data}", "--rows", "0", "--model", "{data}"], "--rows: detection.rows must lie in (0, 1]"),
+    (["--data", "{data}", "--min-imgsz", "-1", "--model", "{data}"], "--min-imgsz: detection.min_imgsz must be >= 0"),
+    (["--data", "{data}", "--coarse-factor", "-1", "--model", "{data}"],
+     "--coarse-factor: detection.coarse_factor must be >= 0"),
+    (["--data", "{data}", "--focus-imgsz", "100", "--model", "{data}"],
+     "--focus-imgsz: detection.focus_imgsz must be 0 (off) or at least 160"),
 ])
 def test_usage_errors_exit_2(tmp_path, capsys, args, message):
     data = tmp_path / "data.yaml"

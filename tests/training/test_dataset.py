@@ -278,6 +278,25 @@ def test_scaled_variant_resizes_the_frames_and_keeps_the_labels(small_builds, sc
     assert yaml.safe_load((a / f"data_{split}.yaml").read_text())["val"] == f"images/{split}"
 
 
+@needs_data
+def test_paired_variant_puts_two_frames_side_by_side_with_both_labels(small_builds):
+    a = small_builds[0]
+    frames = sorted((a / "images" / "val").glob("*.jpg"))
+    info = ds.build_paired_variant(a, "val")
+    assert info["split"] == "val_pairs" and info["images"] == len(frames) // 2
+    left, right = frames[0], frames[1]
+    pair = cv2.imread(str(a / "images" / "val_pairs" / f"{left.stem}__{right.stem}.png"))
+    first, second = cv2.imread(str(left)), cv2.imread(str(right))
+    assert pair.shape == (first.shape[0], 2 * first.shape[1], 3)
+    assert np.array_equal(pair[:, :first.shape[1]], first) and np.array_equal(pair[:, first.shape[1]:], second)
+    labels = {name: [[float(v) for v in line.split()] for line in text.splitlines()]
+              for name, text in {**_read_labels(a, "val"), **_read_labels(a, "val_pairs")}.items()}
+    expected = [[c, x / 2, y, w / 2, h] for c, x, y, w, h in labels[f"{left.stem}.txt"]] + \
+        [[c, (x + 1) / 2, y, w / 2, h] for c, x, y, w, h in labels[f"{right.stem}.txt"]]
+    assert expected and np.allclose(labels[f"{left.stem}__{right.stem}.txt"], expected, atol=1e-5)
+    assert yaml.safe_load((a / "data_val_pairs.yaml").read_text())["val"] == "images/val_pairs"
+
+
 @pytest.mark.parametrize("argv", [["--val-variants", "--val-scales", "0"], ["--val-scales", "-1", "--val-variants"],
                                   ["--val-variants", "--val-scales", "5"]])
 def test_bad_val_scales_are_a_usage_error(tmp_path, argv, capsys):

@@ -100,10 +100,14 @@ class OnnxDetector:
         self._plans: dict[tuple[int, int], LetterboxPlan] = {}
 
     def detect(self, image: np.ndarray) -> list[Detection]:
+        return self.detect_at(image, self.thresholds)
+
+    def detect_at(self, image: np.ndarray, thresholds: np.ndarray) -> list[Detection]:
+        """``detect`` with other confidence floors (one per entry of ``model_classes``)."""
         if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
             raise InputError(f"detector input must be an H x W x 3 uint8 RGB array, got "
                              f"{getattr(image, 'shape', type(image).__name__)}")
-        return self._run(self.seen(image))
+        return self._run(self.seen(image), thresholds)
 
     def seen(self, image: np.ndarray) -> np.ndarray:
         """The part of a frame the network sees: its top ``rows`` (a view, whose pixel coordinates are the
@@ -120,13 +124,15 @@ class OnnxDetector:
             plan = self._plans[hw] = plan_letterbox(hw, self.imgsz, self.fixed_hw)
         return plan
 
-    def _run(self, image: np.ndarray) -> list[Detection]:
+    def _run(self, image: np.ndarray, thresholds: np.ndarray | None = None) -> list[Detection]:
         hw = image.shape[:2]
         plan = self.plan(hw)
-        return self._decoded(self.session.run(None, {self.input_name: plan.fill(image)})[0], plan, hw)
+        return self._decoded(self.session.run(None, {self.input_name: plan.fill(image)})[0], plan, hw, thresholds)
 
-    def _decoded(self, output: np.ndarray, plan: LetterboxPlan, hw: tuple[int, int]) -> list[Detection]:
-        boxes, scores, classes = decode_yolo(output, plan, hw, self.thresholds, self.nms_iou)
+    def _decoded(self, output: np.ndarray, plan: LetterboxPlan, hw: tuple[int, int],
+                 thresholds: np.ndarray | None = None) -> list[Detection]:
+        thresholds = self.thresholds if thresholds is None else thresholds
+        boxes, scores, classes = decode_yolo(output, plan, hw, thresholds, self.nms_iou)
         return [Detection(self.model_classes[c], float(min(s, 1.0)), tuple(b)) for b, s, c in
                 zip(boxes.tolist(), scores.tolist(), classes.tolist())]
 

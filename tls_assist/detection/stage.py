@@ -3,32 +3,63 @@ eval` and the latency measurements run the same thing."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 from tls_assist.detection.coarse_pass import CoarsePassDetector
 from tls_assist.detection.crop_classifier import CropClassifier, TwoStageDetector
 from tls_assist.detection.enlarge import EnlargingDetector
+from tls_assist.detection.focus import FocusDetector
 from tls_assist.detection.lamp_look import LampLookDetector
 from tls_assist.types import LIGHT_STATES
 
 
+@dataclass(frozen=True)
+class StageOptions:
+    """Which layers wrap the detector session, and how: each field is the ``detection`` config entry of that
+    name (its meaning and default are declared there); the defaults here leave every layer off."""
+
+    focus_imgsz: int = 0
+    coarse_factor: int = 0
+    min_imgsz: int = 0
+    lamp_look_windows: int = 0
+    lamp_look_zoom: float = 1.5
+    lamp_look_rows: float = 1.0
+
+    @classmethod
+    def from_config(cls, detection) -> "StageOptions":
+        """The options of a ``DetectionConfig``."""
+        return cls(focus_imgsz=detection.focus_imgsz, coarse_factor=detection.coarse_factor,
+                   # the detector would shrink anything larger than imgsz back to it
+                   min_imgsz=min(detection.min_imgsz, detection.imgsz),
+                   lamp_look_windows=detection.lamp_look_windows, lamp_look_zoom=detection.lamp_look_zoom,
+                   # the second look searches no lower than the detector sees
+                   lamp_look_rows=min(detection.lamp_look_rows, detection.rows))
+
+    def to_json(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
 def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Mapping[str, float], nms_iou: float,
-                    lamp_look_windows: int = 0, lamp_look_zoom: float = 1.5, lamp_look_rows: float = 1.0,
-                    operating: Mapping[str, float] | None = None, *, min_side: int = 0, coarse_factor: int = 0):
-    """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower) with its coarse pass
-    for objects too large for it (``coarse_factor`` > 1, :class:`CoarsePassDetector`) and, on frames with a
-    longest side under ``min_side``, a view enlarged toward it (at most 2x) for small objects
-    (:class:`EnlargingDetector`; 0 = never), then the second look at lit lamps (``lamp_look_windows`` > 0 and
-    the detector knows lights), then the crop classifiers holding each class to ``floors``. ``operating``
-    (default ``floors``): the thresholds of actual use where ``floors`` are lower (an evaluation's AP run), see
-    :class:`LampLookDetector` and :class:`TwoStageDetector`."""
-    if coarse_factor > 1:
-        detector = CoarsePassDetector(detector, coarse_factor)
-    if min_side > 0:
-        detector = EnlargingDetector(detector, min_side)
+                    options: StageOptions = StageOptions(), operating: Mapping[str, float] | None = None):
+    """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower) seen coarse-to-fine on
+    frames longer than ``focus_imgsz`` (:class:`FocusDetector`; 0 = never), with its coarse pass for objects too
+    large for it (``coarse_factor`` > 1, :class:`CoarsePassDetector`) and, on frames with a longest side under
+    ``min_imgsz``, a view enlarged toward it (at most 2x) for small objects (:class:`EnlargingDetector`; 0 =
+    never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then the
+    crop classifiers holding each class to ``floors``. ``operating`` (default ``floors``): the thresholds of actual
+    use where ``floors`` are lower (an evaluation's AP run), see :class:`LampLookDetector` and
+    :class:`TwoStageDetector`."""
     operating = floors if operating is None else operating
-    if lamp_look_windows > 0 and any(c in LIGHT_STATES for c in detector.class_names):
-        detector = LampLookDetector(detector, lamp_look_windows, lamp_look_zoom, lamp_look_rows, operating)
+    if options.focus_imgsz > 0:
+        detector = FocusDetector(detector, options.focus_imgsz)
+    if options.coarse_factor > 1:
+        detector = CoarsePassDetector(detector, options.coarse_factor)
+    if options.min_imgsz > 0:
+        detector = EnlargingDetector(detector, options.min_imgsz)
+    if options.lamp_look_windows > 0 and any(c in LIGHT_STATES for c in detector.class_names):
+        detector = LampLookDetector(detector, options.lamp_look_windows, options.lamp_look_zoom,
+                                    options.lamp_look_rows, operating)
     if classifiers:
         detector = TwoStageDetector(detector, classifiers, floors, nms_iou, operating)
     return detector
@@ -36,7 +67,8 @@ def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Map
 
 def layers(detector) -> list:
     """The layers of a detection stage, outermost first: e.g. TwoStageDetector, LampLookDetector,
-    EnlargingDetector, CoarsePassDetector, OnnxDetector (every wrapper keeps what it wraps in ``inner``)."""
+    EnlargingDetector, CoarsePassDetector, FocusDetector, OnnxDetector (every wrapper keeps what it wraps in
+    ``inner``)."""
     out = [detector]
     while "inner" in vars(out[-1]):
         out.append(vars(out[-1])["inner"])

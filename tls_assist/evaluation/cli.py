@@ -36,6 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coarse-factor", type=int, metavar="N",
                    help="coarse pass over the frame shrunk N times more, for objects too large for the first, "
                         "0 = off (default: detection.coarse_factor of the config)")
+    p.add_argument("--focus-imgsz", type=int, metavar="PX",
+                   help="frames with a longer longest side are seen shrunk to it and their small proposals at full "
+                        "resolution; 0 = off (default: detection.focus_imgsz of the config)")
     p.add_argument("--min-imgsz", type=int, metavar="PX",
                    help="frames whose longest side is shorter are also seen enlarged to it, for small objects, "
                         "0 = never (default: detection.min_imgsz of the config)")
@@ -72,6 +75,32 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: The flags that set a ``detection`` config entry for this evaluation (its checks and meaning are the config's).
+CONFIG_FLAGS = {"imgsz": "imgsz", "focus_imgsz": "focus_imgsz", "coarse_factor": "coarse_factor",
+                "min_imgsz": "min_imgsz", "rows": "rows", "lamp_look_windows": "lamp_look_windows"}
+
+
+def _with_flags(args: argparse.Namespace, config: Any) -> Any:
+    """``config`` with the detection entries the flags set, each checked as the config checks it."""
+    from dataclasses import replace
+
+    from tls_assist.errors import ConfigError
+
+    det = config.detection
+    for flag, key in CONFIG_FLAGS.items():
+        value = getattr(args, flag)
+        if value is None:
+            continue
+        changes = {key: value}
+        if key == "rows":  # the second look searches no lower than the detector sees
+            changes["lamp_look_rows"] = min(det.lamp_look_rows, value)
+        try:
+            det = replace(config, detection=replace(det, **changes)).validate().detection
+        except ConfigError as exc:
+            raise InputError(f"--{flag.replace('_', '-')}: {exc}") from None
+    return replace(config, detection=det)
+
+
 def _classifier(arg: str | None, det: Any, family: str) -> str | None:
     path = det.classifier_file(family, arg)
     if path is not None and not Path(path).is_file():
@@ -97,30 +126,16 @@ def _clean(obj: Any) -> Any:
 def run(args: argparse.Namespace) -> int:
     from tls_assist.config import load_config
     from tls_assist.evaluation.dataset import load_dataset
+    from tls_assist.detection.stage import StageOptions
     from tls_assist.evaluation.runner import EvalSettings, operating_thresholds, run_eval
     from tls_assist.evaluation.tables import render
 
-    config = load_config(args.config)
+    config = _with_flags(args, load_config(args.config))
     det = config.detection
-    imgsz = args.imgsz if args.imgsz is not None else det.imgsz
-    if imgsz < 32 or imgsz % 32:
-        raise InputError(f"--imgsz must be a multiple of 32 and >= 32, got {imgsz}")
-    min_imgsz = args.min_imgsz if args.min_imgsz is not None else det.min_imgsz
-    if min_imgsz < 0:
-        raise InputError(f"--min-imgsz must be >= 0 (0 = never enlarge), got {min_imgsz}")
-    coarse_factor = args.coarse_factor if args.coarse_factor is not None else det.coarse_factor
-    if coarse_factor < 0:
-        raise InputError(f"--coarse-factor must be >= 0 (0 = off), got {coarse_factor}")
     if args.conf is not None and not 0.0 <= args.conf <= 1.0:
         raise InputError(f"--conf must lie in [0, 1], got {args.conf}")
     if args.latency_runs < 0 or args.limit is not None and args.limit < 1:
         raise InputError("--latency-runs must be >= 0 and --limit >= 1")
-    rows = args.rows if args.rows is not None else det.rows
-    if not 0.0 < rows <= 1.0:
-        raise InputError(f"--rows must lie in (0, 1], got {rows}")
-    look_rows = min(det.lamp_look_rows, rows)  # the second look searches no lower than the detector sees
-    if args.lamp_look_windows is not None and args.lamp_look_windows < 0:
-        raise InputError(f"--lamp-look-windows must be >= 0 (0 = off), got {args.lamp_look_windows}")
     dataset = load_dataset(args.data, args.split, args.names)
     models = args.model or [det.model_file(det.light_model)]
     for m in models:
@@ -129,9 +144,8 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"model file {m} not found{hint}")
     settings = EvalSettings(
         thresholds=operating_thresholds(det.light_conf, det.sign_conf, args.conf),
-        imgsz=imgsz,
-        min_imgsz=min(min_imgsz, imgsz),  # the detector would shrink anything larger back to imgsz
-        coarse_factor=coarse_factor,
+        imgsz=det.imgsz,
+        stage=StageOptions.from_config(det),
         nms_iou=args.nms_iou if args.nms_iou is not None else det.nms_iou,
         threads=args.threads or [det.threads],
         min_conf=args.min_conf,
@@ -142,10 +156,7 @@ def run(args: argparse.Namespace) -> int:
         limit=args.limit,
         progress=not args.no_progress,
         contact_sheets=args.contact_sheets,
-        lamp_look_windows=args.lamp_look_windows if args.lamp_look_windows is not None else det.lamp_look_windows,
-        lamp_look_zoom=det.lamp_look_zoom,
-        lamp_look_rows=look_rows,
-        rows=rows,
+        rows=det.rows,
         dark_below=config.preprocessing.dark_below,
         classifiers=[c for c in (_classifier(args.sign_classifier, det, "signs"),
                                  _classifier(args.light_classifier, det, "lights")) if c],

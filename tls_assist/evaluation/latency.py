@@ -22,6 +22,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from tls_assist.benchmark.stats import summary
+from tls_assist.detection.stage import StageOptions
 
 PANORAMA_HW = (720, 1280)
 
@@ -180,11 +181,9 @@ def available_backends() -> tuple[list[str], list[str]]:
 
 
 def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float, threads: int,
-                  backend: str = "onnxruntime-cpu", classifiers: Sequence[str] = (),
-                  lamp_look: tuple[int, float, float] = (0, 1.5, 1.0), rows: float = 1.0, min_side: int = 0, coarse_factor: int = 0):
-    """The detection stage as the pipeline builds it: ``rows`` = ``detection.rows``, ``lamp_look`` = (windows,
-    zoom, rows) of the second look, ``min_side`` = ``detection.min_imgsz``, ``coarse_factor`` =
-    ``detection.coarse_factor``."""
+                  backend: str = "onnxruntime-cpu", classifiers: Sequence[str] = (), rows: float = 1.0,
+                  options: StageOptions = StageOptions()):
+    """The detection stage as the pipeline builds it: ``rows`` = ``detection.rows``, ``options`` its layers."""
     from tls_assist.detection import CropClassifier, OnnxDetector, detection_stage
     from tls_assist.detection.crop_classifier import proposal_thresholds
 
@@ -199,7 +198,7 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
                        threads=threads, backend=engine, provider=provider, rows=rows)
     if engine == "onnxruntime" and det.provider != provider:
         raise RuntimeError("onnxruntime fell back to the CPU")
-    return detection_stage(det, second, thresholds, nms_iou, *lamp_look, min_side=min_side, coarse_factor=coarse_factor)
+    return detection_stage(det, second, thresholds, nms_iou, options)
 
 
 def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -> np.ndarray:
@@ -216,8 +215,8 @@ def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -
 def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float,
                     inputs: Mapping[str, np.ndarray], threads: Sequence[int] = (0,), runs: int = 30,
                     warmup: int = 5, backends: Sequence[str] | None = None,
-                    classifiers: Sequence[str] = (), lamp_look: tuple[int, float, float] = (0, 1.5, 1.0),
-                    rows: float = 1.0, min_side: int = 0, coarse_factor: int = 0) -> dict[str, Any]:
+                    classifiers: Sequence[str] = (), rows: float = 1.0,
+                    options: StageOptions = StageOptions()) -> dict[str, Any]:
     """Rows {backend, threads, input, median_ms, p95_ms, ...} for each backend x thread setting x input."""
     if backends is None:
         backends, notes = available_backends()
@@ -228,8 +227,7 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
     for backend in backends:
         for n_threads in (threads if backend != "onnxruntime-cuda" else threads[:1]):
             try:
-                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, lamp_look,
-                                    rows, min_side, coarse_factor)
+                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, rows, options)
             except Exception as exc:  # a backend that cannot load the model is a note, not a failure
                 notes.append(f"{backend} (threads {n_threads}) skipped: {exc}")
                 break

@@ -10,6 +10,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from tls_assist.detection.stage import StageOptions
 from tls_assist.evaluation import latency as lat
 from tls_assist.evaluation.contact_sheet import write_contact_sheets
 from tls_assist.evaluation.dataset import EvalDataset, map_classes
@@ -25,8 +26,6 @@ MAX_DET = 300
 class EvalSettings:
     thresholds: dict[str, float]  # operating confidence per class
     imgsz: int = 1280
-    min_imgsz: int = 0  # frames with a shorter longest side are also seen enlarged to it (detection.min_imgsz; 0 = never)
-    coarse_factor: int = 0  # the coarse pass for objects too large for the first (detection.coarse_factor; 0 = off)
     nms_iou: float = 0.5
     threads: list[int] = field(default_factory=lambda: [0])
     min_conf: float = EVAL_MIN_CONF
@@ -39,20 +38,16 @@ class EvalSettings:
     contact_sheets: str | None = None  # folder for the error contact sheets of each model (None = none)
     classifiers: list[str] = field(default_factory=list)  # crop classifiers of the second stage (none = off)
     rows: float = 1.0  # top fraction of each frame the detector sees (detection.rows)
-    lamp_look_windows: int = 0  # the second look at lit lamps (detection.lamp_look_windows; 0 = off)
-    lamp_look_zoom: float = 1.5
-    lamp_look_rows: float = 1.0
+    stage: StageOptions = StageOptions()  # the layers around the detector session (all off by default)
     dark_below: float = 0.0  # underexposed frames brightened as preprocessing does (preprocessing.dark_below; 0 = off)
 
     def to_json(self) -> dict[str, Any]:
-        return {"thresholds": self.thresholds, "imgsz": self.imgsz, "min_imgsz": self.min_imgsz,
-                "coarse_factor": self.coarse_factor, "nms_iou": self.nms_iou,
+        return {"thresholds": self.thresholds, "imgsz": self.imgsz, **self.stage.to_json(), "nms_iou": self.nms_iou,
                 "threads": self.threads, "min_conf": self.min_conf, "max_det": self.max_det,
                 "ap_method": self.ap_method, "latency_runs": self.latency_runs,
                 "latency_warmup": self.latency_warmup, "limit": self.limit,
                 "contact_sheets": self.contact_sheets, "classifiers": self.classifiers,
-                "rows": self.rows, "lamp_look_windows": self.lamp_look_windows, "lamp_look_zoom": self.lamp_look_zoom,
-                "lamp_look_rows": self.lamp_look_rows, "dark_below": self.dark_below}
+                "rows": self.rows, "dark_below": self.dark_below}
 
 
 def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: int = MAX_DET,
@@ -97,9 +92,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
     operating = {c: float(settings.thresholds.get(c, 0.25)) for c in classes}
     classifiers = [CropClassifier(c) for c in settings.classifiers]
     # the second look decides what is covered at the operating thresholds, not at `low`
-    detector = detection_stage(session, classifiers, low, settings.nms_iou, settings.lamp_look_windows,
-                               settings.lamp_look_zoom, settings.lamp_look_rows, operating,
-                               min_side=settings.min_imgsz, coarse_factor=settings.coarse_factor)
+    detector = detection_stage(session, classifiers, low, settings.nms_iou, settings.stage, operating)
     cmap = map_classes(dataset, classes)
     images, first, sizes, brightened = predict(detector, dataset, cmap.to_model, settings.max_det, settings.limit,
                                                settings.progress, settings.dark_below)
@@ -121,10 +114,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
                     lat.panorama_from(first, hw)
         latency = lat.measure_latency(model, operating, settings.imgsz, settings.nms_iou, inputs, settings.threads,
                                       settings.latency_runs, settings.latency_warmup,
-                                      classifiers=settings.classifiers,
-                                      lamp_look=(settings.lamp_look_windows, settings.lamp_look_zoom,
-                                                 settings.lamp_look_rows), rows=settings.rows,
-                                      min_side=settings.min_imgsz, coarse_factor=settings.coarse_factor)
+                                      classifiers=settings.classifiers, rows=settings.rows, options=settings.stage)
     panorama = [r for r in latency["rows"] if r["backend"] == "onnxruntime-cpu" and r["input"] == "720x1280"]
     pano_ms = panorama[0]["median_ms"] if panorama else None
     targets = check_targets(report, pano_ms)

@@ -423,7 +423,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--val-variants", action="store_true",
                     help="also write the extra held-out sets: signs of one origin (data_val_icon.yaml, "
                          "data_val_gtsrb.yaml), real traffic-light heads of the tl_crops test split "
-                         "(data_val_tl_real.yaml) and the frames at half size (data_val_x0.5.yaml)")
+                         "(data_val_tl_real.yaml), the frames at half size (data_val_x0.5.yaml) and the frames "
+                         "two by two side by side (data_val_pairs.yaml, data_val_pairs_x0.5.yaml)")
     ap.add_argument("--val-scales", type=float, nargs="+", default=list(VAL_SCALES), metavar="S",
                     help="with --val-variants: the sizes of the resized held-out sets, data_val_x<S>.yaml "
                          "(default: 0.5); e.g. 0.75 shows what a detector input of 0.75 of the panorama would see")
@@ -447,8 +448,9 @@ VAL_SCALES = (0.5,)
 
 def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: bool = False,
                        scales: Sequence[float] = VAL_SCALES) -> None:
-    """The extra held-out sets :func:`build_val_variant` (one per origin of the pasted objects) and :func:`build_scaled_variant` (one
-    per size in ``scales``)."""
+    """The extra held-out sets :func:`build_val_variant` (one per origin of the pasted objects),
+    :func:`build_scaled_variant` (one per size in ``scales``) and :func:`build_paired_variant` (the full-size
+    frames and each resized set side by side)."""
     ds_dir = Path(ds_dir)
     for origin in VAL_ORIGINS:
         if not (only_missing and (ds_dir / f"data_val_{origin}.yaml").exists()):
@@ -456,6 +458,9 @@ def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: boo
     for scale in scales:
         if not (only_missing and (ds_dir / f"data_val_x{scale:g}.yaml").exists()):
             build_scaled_variant(ds_dir, scale)
+    for source in ("val", *(f"val_x{scale:g}" for scale in scales)):
+        if not (only_missing and (ds_dir / f"data_{paired_name(source)}.yaml").exists()):
+            build_paired_variant(ds_dir, source)
 
 
 #: The pasted-object origins of the held-out sets :func:`build_val_variant` writes.
@@ -540,6 +545,55 @@ def build_scaled_variant(ds_dir: str | Path, scale: float, source: str = "val") 
         n_img += 1
     write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
     return {"split": split, "images": n_img, "scale": scale}
+
+
+def paired_name(source: str) -> str:
+    """The split of ``source``'s frames side by side: ``val`` -> ``val_pairs``, ``val_x0.75`` -> ``val_pairs_x0.75``."""
+    return source.replace("val", "val_pairs", 1)
+
+
+def build_paired_variant(ds_dir: str | Path, source: str = "val") -> dict:
+    """The held-out frames of ``images/<source>`` two by two side by side (file order; an odd last frame left
+    out), labels and origins of both, as ``images/<paired_name(source)>`` (PNG: the frames' pixels unchanged) and
+    its ``data_*.yaml``: a 1280x380 frame with every object at its own size, for what is measured on wide frames
+    (a panorama's width) that a 640-wide frame does not show, e.g. ``detection.focus_imgsz``."""
+    ds_dir = Path(ds_dir)
+    split = paired_name(source)
+    for sub in ("images", "labels", "origins"):
+        if (ds_dir / sub / source).is_dir():
+            d = ds_dir / sub / split
+            if d.exists():
+                shutil.rmtree(d)
+            d.mkdir(parents=True)
+    frames = sorted((ds_dir / "images" / source).glob("*.jpg"))
+    n_img = 0
+    for left, right in zip(frames[0::2], frames[1::2]):
+        images = [cv2.imread(str(p), cv2.IMREAD_COLOR) for p in (left, right)]
+        if any(img is None for img in images):
+            raise FileNotFoundError(left if images[0] is None else right)
+        if images[0].shape != images[1].shape:
+            raise ValueError(f"{left.name} and {right.name} differ in size; cannot put them side by side")
+        stem = f"{left.stem}__{right.stem}"
+        cv2.imwrite(str(ds_dir / "images" / split / f"{stem}.png"), np.concatenate(images, axis=1))
+        label_lines, origins = [], []
+        for k, path in enumerate((left, right)):  # x and width halve, the right frame's shifted by half
+            lines = _lines(ds_dir / "labels" / source / f"{path.stem}.txt")
+            for line in lines:
+                cls, x, y, w, h = line.split()
+                label_lines.append(f"{cls} {(float(x) + k) / 2:.6f} {y} {float(w) / 2:.6f} {h}")
+            tokens = _lines(ds_dir / "origins" / source / f"{path.stem}.txt")
+            origins += tokens if len(tokens) == len(lines) else ["-"] * len(lines)  # "-": origin unknown
+        (ds_dir / "labels" / split / f"{stem}.txt").write_text("".join(f"{line}\n" for line in label_lines))
+        if (ds_dir / "origins" / source).is_dir():
+            write_origins(ds_dir / "origins" / split / f"{stem}.txt", origins)
+        n_img += 1
+    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
+    return {"split": split, "images": n_img, "source": source}
+
+
+def _lines(path: Path) -> list[str]:
+    """The non-empty lines of a label or origins file ([] when there is none)."""
+    return [line for line in path.read_text().split("\n") if line.strip()] if path.is_file() else []
 
 
 if __name__ == "__main__":

@@ -1,0 +1,129 @@
+"""Large frames seen shrunk first, then at full resolution only where small objects may be
+(``detection.focus_imgsz``).
+
+The network's work grows with the frame's area: the 576x1280 part of a 720x1280 panorama that the detector sees
+costs about four times a 640-wide CARLA frame, and on a 2-core CPU without int8 dot products that one pass is
+most of the detection stage. Most of that area holds no small object. So, as in AutoFocus (Najibi et al.,
+"AutoFocus: Efficient Multi-Scale Inference", ICCV 2019: a coarse pass, then high resolution only on the chips
+likely to hold small objects), a frame whose longest side is over ``max_side`` is seen shrunk to it, where the
+lights and signs that are not small are found as in any frame of the training size; each proposal of the shrunk
+pass that is small in the frame (under ``SMALL_PX`` tall) and at least ``window_floors`` marks a window of
+``WINDOW`` frame pixels that runs at full resolution, as the full frame would have been seen there. A window's
+detections replace the shrunk pass's boxes inside it. Lit lamps that the shrunk pass did not propose at all are
+the second look's (:mod:`lamp_look`), which looks at full resolution anyway.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import cv2
+import numpy as np
+
+from tls_assist.types import LIGHT_STATES, Detection, iou
+
+#: Side of a full-resolution window, frame pixels (= network pixels: the window is not enlarged). A head or a
+#: sign under SMALL_PX tall fits with its surroundings; 160 is also the second look's network side.
+WINDOW = 160
+#: The network's coarsest stride (YOLO's P5 head).
+STRIDE = 32
+#: Proposals at least this tall (frame pixels) are left to the shrunk pass: at half size they are >= 25 px in
+#: its input, the sizes the detector finds 0.98 of the time on the held-out town at full size.
+SMALL_PX = 100.0
+REPLACED_PX = 50.0
+#: A shrunk-pass box this far inside a window's edges (frame pixels) was seen whole by the window.
+INSIDE_MARGIN = 2.0
+#: Shrunk-pass proposals at least this sure mark a window (whatever the detector's own floor): at half size
+#: 91.5 % of the held-out town's lights and signs of 15-25 px and 96 % of those of 25-50 px are proposed at
+#: 0.01 or more (IoU > 0.1), against 84.5 % and 92 % at the pipeline's floor 0.0625.
+WINDOW_FLOOR = 0.01
+#: Two window boxes of one family overlapping more than this are one object seen by two windows.
+SAME_OBJECT_IOU = 0.5
+
+
+def _on_grid(start: float, last: int) -> int:
+    """A window's first pixel on the network's coarsest stride grid (within [0, last]), so that the window sees
+    the frame through the same grid as a full-resolution pass (the network is not shift-invariant)."""
+    return int(min(max(0, round(start / STRIDE) * STRIDE), last))
+
+
+def _family(cls: str) -> str:
+    return "lights" if cls in LIGHT_STATES else "signs"
+
+
+def _inside(box: Sequence[float], corner: tuple[int, int], size: int, margin: float = INSIDE_MARGIN) -> bool:
+    x, y = corner
+    return box[0] >= x + margin and box[1] >= y + margin and box[2] <= x + size - margin and \
+        box[3] <= y + size - margin
+
+
+class FocusDetector:
+    """Wraps an ``OnnxDetector``: frames whose longest side is over ``max_side`` are seen shrunk to it, and up
+    to ``max_windows`` full-resolution windows around its small proposals at or above ``window_floors`` (the
+    pipeline's proposal floors, so that an evaluation run lower picks the same windows) see those places as the
+    full frame would. Frames no larger than ``max_side`` are seen as they are. Same interface as the detector it
+    wraps."""
+
+    def __init__(self, detector, max_side: int, max_windows: int = 8, window_floor: float = WINDOW_FLOOR) -> None:
+        self.inner = detector
+        self.max_side = int(max_side)
+        self.max_windows = int(max_windows)
+        # the shrunk pass proposes down to the window floor for the classes the detector reports, whatever its
+        # own floors (an evaluation's are lower, the pipeline's higher): both pick the same windows
+        self._floors = np.where(np.isfinite(detector.thresholds), np.minimum(detector.thresholds, window_floor),
+                                np.inf).astype(np.float32)
+        self.window_floor = float(window_floor)
+        self.class_names = detector.class_names
+
+    def __getattr__(self, name: str):  # session facts and methods (detect_windows, seen, plan) of the wrapped one
+        return getattr(self.inner, name)
+
+    def scale(self, hw: tuple[int, int]) -> float:
+        """The shrinking of a frame of ``hw`` pixels for the first pass (1.0 = seen as it is)."""
+        longest = max(hw)
+        return self.max_side / longest if self.max_side > 0 and longest > self.max_side else 1.0
+
+    def shrunk_pass(self, image: np.ndarray) -> list[Detection]:
+        """The first pass over the frame shrunk to ``max_side``, down to the window floor, boxes in the frame's
+        pixels."""
+        h, w = image.shape[:2]
+        s = self.scale((h, w))
+        small = cv2.resize(image, (max(1, round(w * s)), max(1, round(h * s))), interpolation=cv2.INTER_AREA)
+        sx, sy = small.shape[1] / w, small.shape[0] / h
+        return [Detection(d.cls, d.conf, (d.box[0] / sx, d.box[1] / sy, d.box[2] / sx, d.box[3] / sy))
+                for d in self.inner.detect_at(small, self._floors)]
+
+    def windows(self, image: np.ndarray, found: Sequence[Detection]) -> list[tuple[int, int]]:
+        """Top-left corners of the full-resolution windows: one per small proposal at its floor, surest first,
+        none for a proposal already inside an earlier window."""
+        h, w = image.shape[:2]
+        bottom = self.inner.seen_height(h)  # no window reaches below what the detector sees
+        size = WINDOW
+        if self.max_windows <= 0 or bottom < size or w < size:
+            return []
+        corners: list[tuple[int, int]] = []
+        for d in sorted(found, key=lambda d: -d.conf):
+            x1, y1, x2, y2 = d.box
+            if y2 - y1 >= SMALL_PX or d.conf < self.window_floor:
+                continue
+            if any(_inside(d.box, c, size, 0.0) for c in corners):
+                continue
+            cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
+            corners.append((_on_grid(cx - size / 2, w - size), _on_grid(cy - size / 2, bottom - size)))
+            if len(corners) >= self.max_windows:
+                break
+        return corners
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        if not isinstance(image, np.ndarray) or image.ndim != 3 or self.scale(image.shape[:2]) == 1.0:
+            return self.inner.detect(image)  # the detector's own error names a wrong input
+        proposed = self.shrunk_pass(image)
+        corners = self.windows(image, proposed)
+        floors = dict(zip(self.inner.model_classes, self.inner.thresholds.tolist()))
+        found = [d for d in proposed if d.conf >= floors[d.cls]]  # what the detector itself would report
+        kept = [d for d in found if d.box[3] - d.box[1] >= REPLACED_PX or not any(_inside(d.box, c, WINDOW) for c in corners)]
+        seen: list[Detection] = []
+        for d in sorted(self.inner.detect_windows(image, corners, WINDOW, WINDOW), key=lambda d: -d.conf):
+            if all(_family(d.cls) != _family(s.cls) or iou(d.box, s.box) <= SAME_OBJECT_IOU for s in seen):
+                seen.append(d)
+        return sorted(kept + seen, key=lambda d: -d.conf)
