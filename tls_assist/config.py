@@ -133,8 +133,8 @@ class DetectionConfig:
     focus_imgsz: int = param(
         0, "frames whose longest side is longer are first seen shrunk to it, and only their small proposals "
         "(under 100 px tall) at full resolution, in up to 8 windows of 160 px (coarse-to-fine, as AutoFocus): "
-        "about 2.2x faster on a 720x1280 panorama at 640, at some cost in accuracy (see the model card); 0 = every "
-        "frame at full resolution"
+        "the detection stage on a 720x1280 panorama about 2x faster at 640 on a 2-core CPU (1.4-2.8x in six runs), "
+        "at some cost in light precision (README, Models and figures); 0 = every frame at full resolution"
     )
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")
     rows: float = param(

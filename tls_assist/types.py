@@ -18,6 +18,13 @@ LIGHT_STATES: tuple[str, ...] = ("red", "yellow", "green", "off")
 SIGN_CLASSES: tuple[str, ...] = ("stop", "yield", "speed_30", "speed_60", "speed_90")
 #: The fused class list of the shipped detector, in model output order.
 ALL_CLASSES: tuple[str, ...] = LIGHT_STATES + SIGN_CLASSES
+
+
+def family(cls: str) -> str:
+    """``"lights"`` for a light state, ``"signs"`` for a sign class."""
+    return "lights" if cls in LIGHT_STATES else "signs"
+
+
 #: Value of a light or sign field when nothing relevant was seen.
 NONE = "none"
 

@@ -135,6 +135,19 @@ def test_cli_tiny_run_with_the_shipped_model_writes_json(tmp_path, capsys):
     assert data["command"].startswith("tls-assist bench --frames 2")
 
 
+@pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="the shipped model is not built yet")
+@pytest.mark.parametrize("focus, shape", [(0, [1, 3, 576, 1280]), (640, [1, 3, 288, 640])])
+def test_detector_facts_name_the_first_pass_input_of_a_coarse_to_fine_stage(focus, shape):
+    from tls_assist.benchmark.run import _detector_facts
+    from tls_assist.config import load_config
+    from tls_assist.pipeline import Pipeline
+
+    pipeline = Pipeline(load_config(None, {"detection.focus_imgsz": focus}))
+    facts = _detector_facts(pipeline.detectors, (720, 1280))[0]
+    assert facts["input_shape"] == shape  # the top 0.8 of the panorama, shrunk to 640 with focus
+    assert ("focus" in facts) == (focus > 0) and facts.get("focus", {"imgsz": 0})["imgsz"] == focus
+
+
 def test_cli_json_on_stdout_with_a_stand_in_model(tmp_path, monkeypatch, capsys):
     from tls_assist.benchmark import run as run_module
 

@@ -36,7 +36,7 @@ from tls_assist.benchmark import paper_models
 from tls_assist.benchmark.frames import SOURCE_FOV_DEG, ThreeView, coverage, example_frames, load_three_views
 from tls_assist.benchmark.stats import summary
 from tls_assist.config import DEFAULT_MODEL, INT8_MODEL, SHIPPED, PipelineConfig, load_config
-from tls_assist.detection import LampLookDetector, OnnxDetector, TwoStageDetector, layer
+from tls_assist.detection import FocusDetector, LampLookDetector, OnnxDetector, TwoStageDetector, layer
 from tls_assist.detection.lamp_look import INPUT_SIDE
 from tls_assist.detection.yolo_decode import decode_yolo
 from tls_assist.errors import ConfigError
@@ -169,8 +169,13 @@ def _detector_facts(detectors: Mapping[str, Any], image_hw: tuple[int, int] | No
                 item["classifiers"] = [str(c.path) for c in two_stage.classifiers]
             if look is not None:
                 item["lamp_look"] = {"windows": look.max_windows, "zoom": look.zoom, "rows": look.rows}
+            focus = layer(det, FocusDetector)
+            if focus is not None:
+                item["focus"] = {"imgsz": focus.max_side, "windows": focus.max_windows}
             if image_hw is not None:
-                seen_hw = (inner.seen_height(image_hw[0]), image_hw[1])
+                # the first pass's input: the frame itself, or shrunk by the coarse-to-fine layer
+                s = focus.scale(image_hw) if focus is not None else 1.0
+                seen_hw = (inner.seen_height(round(image_hw[0] * s)), round(image_hw[1] * s))
                 item["input_shape"] = list(inner.plan(seen_hw).buffer.shape)
         facts.append(item)
     return facts

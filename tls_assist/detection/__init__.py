@@ -12,5 +12,5 @@ from tls_assist.detection.lamp_look import LampLookDetector
 from tls_assist.detection.onnx_detector import OnnxDetector
 from tls_assist.detection.stage import StageOptions, detection_stage, layer, layers
 
-__all__ = ["CoarsePassDetector", "CropClassifier", "Detector", "EnlargingDetector", "FocusDetector", "LampLookDetector", "OnnxDetector",
-           "TwoStageDetector", "StageOptions", "detection_stage", "layer", "layers"]
+__all__ = ["CoarsePassDetector", "CropClassifier", "Detector", "EnlargingDetector", "FocusDetector", "LampLookDetector",
+           "OnnxDetector", "StageOptions", "TwoStageDetector", "detection_stage", "layer", "layers"]

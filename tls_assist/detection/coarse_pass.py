@@ -17,7 +17,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from tls_assist.types import LIGHT_STATES, Detection, iou
+from tls_assist.types import Detection, family, iou
 
 #: The smallest object (first-pass network pixels) the coarse pass reports: the first pass finds every held-out
 #: sign at 120 px and half of them at 240 px; below, a box from 8x fewer pixels would be the looser one.
@@ -26,10 +26,6 @@ LARGE_PX = 200
 #: box replaces it when more confident: at 240 px the first pass boxed held-out GTSRB signs with IoU 0.4-0.55 and
 #: often the wrong class (stop for a speed limit), the coarse pass with IoU 0.8-0.94 and the right one.
 SAME_OBJECT_IOU = 0.3
-
-
-def _family(cls: str) -> str:
-    return "lights" if cls in LIGHT_STATES else "signs"
 
 
 class CoarsePassDetector:
@@ -73,6 +69,6 @@ class CoarsePassDetector:
         large = self.coarse(image)
         if not large:
             return found
-        kept = [d for d in found if all(_family(d.cls) != _family(c.cls) or d.conf >= c.conf
+        kept = [d for d in found if all(family(d.cls) != family(c.cls) or d.conf >= c.conf
                                         or iou(d.box, c.box) <= SAME_OBJECT_IOU for c in large)]
         return sorted(kept + large, key=lambda d: -d.conf)

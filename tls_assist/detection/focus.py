@@ -7,29 +7,34 @@ most of the detection stage. Most of that area holds no small object. So, as in 
 "AutoFocus: Efficient Multi-Scale Inference", ICCV 2019: a coarse pass, then high resolution only on the chips
 likely to hold small objects), a frame whose longest side is over ``max_side`` is seen shrunk to it, where the
 lights and signs that are not small are found as in any frame of the training size; each proposal of the shrunk
-pass that is small in the frame (under ``SMALL_PX`` tall) and at least ``window_floors`` marks a window of
+pass that is small in the frame (under ``SMALL_PX`` tall) and at least ``WINDOW_FLOOR`` sure marks a window of
 ``WINDOW`` frame pixels that runs at full resolution, as the full frame would have been seen there. A window's
-detections replace the shrunk pass's boxes inside it. Lit lamps that the shrunk pass did not propose at all are
+detections replace the shrunk pass's small boxes inside it (under ``REPLACED_PX``); taller ones compete with
+them in the crop classifiers' NMS. Lit lamps that the shrunk pass did not propose at all are
 the second look's (:mod:`lamp_look`), which looks at full resolution anyway.
 """
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import cv2
 import numpy as np
 
-from tls_assist.types import LIGHT_STATES, Detection, iou
+from tls_assist.types import Detection, family, iou
 
 #: Side of a full-resolution window, frame pixels (= network pixels: the window is not enlarged). A head or a
 #: sign under SMALL_PX tall fits with its surroundings; 160 is also the second look's network side.
 WINDOW = 160
 #: The network's coarsest stride (YOLO's P5 head).
 STRIDE = 32
-#: Proposals at least this tall (frame pixels) are left to the shrunk pass: at half size they are >= 25 px in
-#: its input, the sizes the detector finds 0.98 of the time on the held-out town at full size.
+#: Proposals at least this tall (frame pixels) get no window: at half size they are >= 50 px in the shrunk
+#: pass's input, and a window of WINDOW px would hold them with little around. Windows for proposals under 50 px
+#: only lost medium heads that the shrunk pass boxes loosely (IoU 0.44 on the held-out frames side by side).
 SMALL_PX = 100.0
+#: Shrunk-pass boxes under this tall (frame pixels) inside a window are replaced by the window's detections;
+#: taller ones stay beside them (at half size >= 25 px, the sizes the detector finds 0.98 of the time on the
+#: held-out town at full size; a 76 px sign the shrunk pass had right was misread in its window).
 REPLACED_PX = 50.0
 #: A shrunk-pass box this far inside a window's edges (frame pixels) was seen whole by the window.
 INSIDE_MARGIN = 2.0
@@ -45,10 +50,6 @@ def _on_grid(start: float, last: int) -> int:
     """A window's first pixel on the network's coarsest stride grid (within [0, last]), so that the window sees
     the frame through the same grid as a full-resolution pass (the network is not shift-invariant)."""
     return int(min(max(0, round(start / STRIDE) * STRIDE), last))
-
-
-def _family(cls: str) -> str:
-    return "lights" if cls in LIGHT_STATES else "signs"
 
 
 def _inside(box: Sequence[float], corner: tuple[int, int], size: int, margin: float = INSIDE_MARGIN) -> bool:
@@ -94,8 +95,8 @@ class FocusDetector:
                 for d in self.inner.detect_at(small, self._floors)]
 
     def windows(self, image: np.ndarray, found: Sequence[Detection]) -> list[tuple[int, int]]:
-        """Top-left corners of the full-resolution windows: one per small proposal at its floor, surest first,
-        none for a proposal already inside an earlier window."""
+        """Top-left corners of the full-resolution windows: one per small proposal of at least the window floor,
+        surest first, none for a proposal already inside an earlier window."""
         h, w = image.shape[:2]
         bottom = self.inner.seen_height(h)  # no window reaches below what the detector sees
         size = WINDOW
@@ -121,9 +122,10 @@ class FocusDetector:
         corners = self.windows(image, proposed)
         floors = dict(zip(self.inner.model_classes, self.inner.thresholds.tolist()))
         found = [d for d in proposed if d.conf >= floors[d.cls]]  # what the detector itself would report
-        kept = [d for d in found if d.box[3] - d.box[1] >= REPLACED_PX or not any(_inside(d.box, c, WINDOW) for c in corners)]
+        kept = [d for d in found
+                if d.box[3] - d.box[1] >= REPLACED_PX or not any(_inside(d.box, c, WINDOW) for c in corners)]
         seen: list[Detection] = []
         for d in sorted(self.inner.detect_windows(image, corners, WINDOW, WINDOW), key=lambda d: -d.conf):
-            if all(_family(d.cls) != _family(s.cls) or iou(d.box, s.box) <= SAME_OBJECT_IOU for s in seen):
+            if all(family(d.cls) != family(s.cls) or iou(d.box, s.box) <= SAME_OBJECT_IOU for s in seen):
                 seen.append(d)
         return sorted(kept + seen, key=lambda d: -d.conf)

@@ -517,6 +517,16 @@ def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None
     return {"split": split, "images": n_img, "boxes": {c: counts.get(c, 0) for c in ALL_CLASSES}}
 
 
+def _fresh_split_dirs(ds_dir: Path, source: str, split: str) -> None:
+    """Empty ``images`` / ``labels`` / ``origins`` folders for ``split``, one for each that ``source`` has."""
+    for sub in ("images", "labels", "origins"):
+        if (ds_dir / sub / source).is_dir():
+            d = ds_dir / sub / split
+            if d.exists():
+                shutil.rmtree(d)
+            d.mkdir(parents=True)
+
+
 def build_scaled_variant(ds_dir: str | Path, scale: float, source: str = "val") -> dict:
     """The held-out frames of ``images/<source>`` resized by ``scale`` (INTER_AREA), labels unchanged (YOLO
     labels are relative), as ``images/val_x<scale>`` and ``data_val_x<scale>.yaml``: at 0.5 the held-out
@@ -524,12 +534,7 @@ def build_scaled_variant(ds_dir: str | Path, scale: float, source: str = "val") 
     hold one."""
     ds_dir = Path(ds_dir)
     split = f"val_x{scale:g}"
-    for sub in ("images", "labels", "origins"):
-        if (ds_dir / sub / source).is_dir():
-            d = ds_dir / sub / split
-            if d.exists():
-                shutil.rmtree(d)
-            d.mkdir(parents=True)
+    _fresh_split_dirs(ds_dir, source, split)
     n_img = 0
     for path in sorted((ds_dir / "images" / source).glob("*.jpg")):
         img = cv2.imread(str(path), cv2.IMREAD_COLOR)
@@ -559,12 +564,7 @@ def build_paired_variant(ds_dir: str | Path, source: str = "val") -> dict:
     (a panorama's width) that a 640-wide frame does not show, e.g. ``detection.focus_imgsz``."""
     ds_dir = Path(ds_dir)
     split = paired_name(source)
-    for sub in ("images", "labels", "origins"):
-        if (ds_dir / sub / source).is_dir():
-            d = ds_dir / sub / split
-            if d.exists():
-                shutil.rmtree(d)
-            d.mkdir(parents=True)
+    _fresh_split_dirs(ds_dir, source, split)
     frames = sorted((ds_dir / "images" / source).glob("*.jpg"))
     n_img = 0
     for left, right in zip(frames[0::2], frames[1::2]):
