@@ -23,6 +23,7 @@ class Session:
     was asked."""
 
     model_classes = class_names = list(ALL_CLASSES)
+    fixed_hw = None
 
     def __init__(self, shrunk=(), windowed=(), floor=0.0625, rows=0.8):
         self.shrunk, self.windowed = list(shrunk), list(windowed)
@@ -124,6 +125,13 @@ def test_frames_no_larger_than_the_focus_size_are_seen_as_they_are(hw):
     session = Session([half("red", 0.5, SMALL_RED)])
     FocusDetector(session, 640).detect(np.zeros((*hw, 3), np.uint8))
     assert session.shapes == [hw] and session.corners == []
+
+
+def test_a_model_with_a_fixed_input_shape_is_seen_at_full_resolution():
+    session = Session([half("red", 0.5, SMALL_RED)])
+    session.fixed_hw = (576, 1280)  # the shrunk frame would be letterboxed back to it: no work saved
+    FocusDetector(session, 640).detect(FRAME)
+    assert session.shapes == [(720, 1280)] and session.corners == []
 
 
 def test_a_wrong_input_reaches_the_detector_error():

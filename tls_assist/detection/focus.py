@@ -80,9 +80,12 @@ class FocusDetector:
         return getattr(self.inner, name)
 
     def scale(self, hw: tuple[int, int]) -> float:
-        """The shrinking of a frame of ``hw`` pixels for the first pass (1.0 = seen as it is)."""
+        """The shrinking of a frame of ``hw`` pixels for the first pass (1.0 = seen as it is; always for a model
+        with a fixed input shape, which would letterbox the shrunk frame back to that shape)."""
         longest = max(hw)
-        return self.max_side / longest if self.max_side > 0 and longest > self.max_side else 1.0
+        if self.max_side <= 0 or longest <= self.max_side or self.inner.fixed_hw is not None:
+            return 1.0
+        return self.max_side / longest
 
     def shrunk_pass(self, image: np.ndarray) -> list[Detection]:
         """The first pass over the frame shrunk to ``max_side``, down to the window floor, boxes in the frame's
