@@ -81,6 +81,7 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     assert "* small frames: also seen enlarged toward a longest side of 640 px (at most 2x), for objects under 25 px" \
         in text
     assert "* coarse pass for large objects: off" in text
+    assert "* large frames: seen at full resolution" in text
     res = json.loads(out.read_text())
     assert res["dataset"]["images"] == 3 and res["settings"]["classifiers"] == []  # the labels are the detector's
     assert res["settings"]["lamp_look_windows"] == 0
@@ -121,6 +122,17 @@ def test_the_crop_classifier_flags_speak_the_configs_words(labelled, capsys, fla
     assert res["settings"]["rows"] == 0.8 and res["settings"]["lamp_look_rows"] == 0.65
     assert res["settings"]["min_imgsz"] == 640  # the config's: small frames are also seen enlarged
     assert res["settings"]["coarse_factor"] == 8  # the config's coarse pass for large objects
+    assert res["settings"]["focus_imgsz"] == 0  # the config's: large frames at full resolution
+
+
+@needs_model
+def test_the_focus_flag_sets_the_coarse_to_fine_layer(labelled, capsys):
+    data, _, _ = labelled
+    rc = main(["--data", str(data), "--model", str(MODEL), "--latency-runs", "0", "--no-progress",
+               "--focus-imgsz", "320", "--limit", "1"])
+    assert rc == 0
+    assert "* large frames: longer than 320 px seen shrunk to it, small proposals at full resolution" in \
+        capsys.readouterr().out
 
 
 @needs_model

@@ -3,7 +3,7 @@ eval` and the latency measurements run the same thing."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Mapping, Sequence
 
 from tls_assist.detection.coarse_pass import CoarsePassDetector
@@ -37,7 +37,7 @@ class StageOptions:
                    lamp_look_rows=min(detection.lamp_look_rows, detection.rows))
 
     def to_json(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        return asdict(self)
 
 
 def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Mapping[str, float], nms_iou: float,

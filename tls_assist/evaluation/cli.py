@@ -75,9 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-#: The flags that set a ``detection`` config entry for this evaluation (its checks and meaning are the config's).
-CONFIG_FLAGS = {"imgsz": "imgsz", "focus_imgsz": "focus_imgsz", "coarse_factor": "coarse_factor",
-                "min_imgsz": "min_imgsz", "rows": "rows", "lamp_look_windows": "lamp_look_windows"}
+#: The flags that set the ``detection`` config entry of their name for this evaluation (checked as the config
+#: checks it; its meaning is the config's).
+CONFIG_FLAGS = ("imgsz", "focus_imgsz", "coarse_factor", "min_imgsz", "rows", "lamp_look_windows")
 
 
 def _with_flags(args: argparse.Namespace, config: Any) -> Any:
@@ -87,8 +87,8 @@ def _with_flags(args: argparse.Namespace, config: Any) -> Any:
     from tls_assist.errors import ConfigError
 
     det = config.detection
-    for flag, key in CONFIG_FLAGS.items():
-        value = getattr(args, flag)
+    for key in CONFIG_FLAGS:
+        value = getattr(args, key)
         if value is None:
             continue
         changes = {key: value}
@@ -97,7 +97,7 @@ def _with_flags(args: argparse.Namespace, config: Any) -> Any:
         try:
             det = replace(config, detection=replace(det, **changes)).validate().detection
         except ConfigError as exc:
-            raise InputError(f"--{flag.replace('_', '-')}: {exc}") from None
+            raise InputError(f"--{key.replace('_', '-')}: {exc}") from None
     return replace(config, detection=det)
 
 
@@ -125,8 +125,8 @@ def _clean(obj: Any) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from tls_assist.config import load_config
-    from tls_assist.evaluation.dataset import load_dataset
     from tls_assist.detection.stage import StageOptions
+    from tls_assist.evaluation.dataset import load_dataset
     from tls_assist.evaluation.runner import EvalSettings, operating_thresholds, run_eval
     from tls_assist.evaluation.tables import render
 
