@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 import yaml
 
+from training_helpers import read_labels
 from tls_assist.training import dataset as ds
 from tls_assist.types import ALL_CLASSES
 
@@ -54,7 +54,7 @@ def test_cut_tile_masks_the_cut_box():
     ],
 )
 def test_yolo_lines(boxes, w, h, expected):
-    assert ds._yolo_lines(boxes, w, h) == expected
+    assert ds.yolo_lines(boxes, w, h) == expected
 
 
 def test_data_yaml_quotes_names(tmp_path):
@@ -67,27 +67,11 @@ def test_data_yaml_quotes_names(tmp_path):
     assert d["train"] == "images/train" and d["val"] == "images/val"
 
 
-def _read_labels(root: Path, split: str) -> dict[str, str]:
-    return {p.name: p.read_text() for p in sorted((root / "labels" / split).glob("*.txt"))}
-
-
-@pytest.fixture(scope="module")
-def small_builds(tmp_path_factory):
-    if not (DATA / "carla_od" / "images").is_dir():
-        pytest.skip(f"shared data packs not present under {DATA}")
-    cfg = ds.DatasetConfig(seed=5, negative_tiles=4, variants_per_frame=1)
-    a = tmp_path_factory.mktemp("a") / "ds"
-    b = tmp_path_factory.mktemp("b") / "ds"
-    sa = ds.build_dataset(a, cfg, limit_frames=16)
-    sb = ds.build_dataset(b, cfg, limit_frames=16)
-    return a, b, sa, sb
-
-
 @needs_data
 def test_build_is_deterministic(small_builds):
     a, b, sa, sb = small_builds
     for split in ("train", "val", "val_tiles"):
-        la, lb = _read_labels(a, split), _read_labels(b, split)
+        la, lb = read_labels(a, split), read_labels(b, split)
         assert la and la == lb, split
     assert sa["boxes"] == sb["boxes"]
 
@@ -120,7 +104,7 @@ def test_build_layout_and_split_hygiene(small_builds):
     assert stats["negative_images"].get("train", 0) >= 1  # negatives are kept
     assert json.loads((a / "stats.json").read_text())["images"] == stats["images"]
     for split in ("train", "val", "val_tiles"):
-        for text in _read_labels(a, split).values():
+        for text in read_labels(a, split).values():
             for line in text.splitlines():
                 c, *xywh = line.split()
                 assert 0 <= int(c) < len(ALL_CLASSES)
@@ -151,33 +135,6 @@ def test_load_carla_frame_masks_ignored_boxes():
                              else sorted(p.stem for p in (cdir / "images").glob("Town03*.jpg"))[0], st)
     assert fr.town == "Town03" and fr.image.shape == (380, 640, 3)
     assert all(c in ("red", "yellow", "green") for c, _ in fr.boxes)
-
-
-@needs_data
-@pytest.mark.parametrize("origin, has_speed_90", [("gtsrb", False), ("icon", True)])
-def test_val_variant_uses_one_sign_origin(small_builds, origin, has_speed_90):
-    a, _, _, _ = small_builds
-    out = ds.build_val_variant(a, origin, ds.DatasetConfig(seed=5))
-    assert out["images"] == 184  # every Town02 frame
-    assert (out["boxes"]["speed_90"] > 0) == has_speed_90  # GTSRB has no speed_90
-    assert all(p.name.startswith("Town02") for p in (a / "images" / f"val_{origin}").glob("*.jpg"))
-    assert yaml.safe_load((a / f"data_val_{origin}.yaml").read_text())["val"] == f"images/val_{origin}"
-
-
-@needs_data
-def test_real_light_variant_holds_the_test_split_heads_with_their_origins(small_builds):
-    a, _, _, _ = small_builds
-    out = ds.build_val_variant(a, "tl_real", ds.DatasetConfig(seed=5))
-    assert out["images"] == 184
-    assert sum(out["boxes"][s] for s in ("stop", "yield", "speed_30", "speed_60", "speed_90")) == 0  # lights only
-    pasted = 0
-    for label in sorted((a / "labels" / "val_tl_real").glob("*.txt")):
-        lines = label.read_text().splitlines()
-        origins = (a / "origins" / "val_tl_real" / label.name).read_text().split()
-        assert len(origins) == len(lines) and set(origins) <= {"carla", "tl_real"}
-        pasted += origins.count("tl_real")
-        assert all(ALL_CLASSES[int(line.split()[0])] in ("red", "yellow", "green") for line in lines)
-    assert pasted >= 184  # one to three heads per frame
 
 
 def _build_without_and_with(tmp_path, **extra) -> tuple[dict, dict]:
@@ -263,38 +220,6 @@ def test_rare_state_centre_puts_more_yellow_heads_in_the_tiles(tmp_path):
                                rare_state_centre=centre)
         counts[centre] = ds.build_dataset(tmp_path / f"ds_{centre}", cfg)["boxes"]["train"]["yellow"]
     assert counts[True] > counts[False] > 0
-
-
-@needs_data
-@pytest.mark.parametrize("scale, split", [(0.5, "val_x0.5"), (0.75, "val_x0.75")])
-def test_scaled_variant_resizes_the_frames_and_keeps_the_labels(small_builds, scale, split):
-    a = small_builds[0]
-    info = ds.build_scaled_variant(a, scale)
-    assert info["split"] == split and info["images"] == len(list((a / "images" / "val").glob("*.jpg")))
-    for src in sorted((a / "images" / "val").glob("*.jpg")):
-        full, small = cv2.imread(str(src)), cv2.imread(str(a / "images" / split / src.name))
-        assert small.shape[:2] == (round(full.shape[0] * scale), round(full.shape[1] * scale))
-    assert _read_labels(a, split) == _read_labels(a, "val")
-    assert yaml.safe_load((a / f"data_{split}.yaml").read_text())["val"] == f"images/{split}"
-
-
-@needs_data
-def test_paired_variant_puts_two_frames_side_by_side_with_both_labels(small_builds):
-    a = small_builds[0]
-    frames = sorted((a / "images" / "val").glob("*.jpg"))
-    info = ds.build_paired_variant(a, "val")
-    assert info["split"] == "val_pairs" and info["images"] == len(frames) // 2
-    left, right = frames[0], frames[1]
-    pair = cv2.imread(str(a / "images" / "val_pairs" / f"{left.stem}__{right.stem}.png"))
-    first, second = cv2.imread(str(left)), cv2.imread(str(right))
-    assert pair.shape == (first.shape[0], 2 * first.shape[1], 3)
-    assert np.array_equal(pair[:, :first.shape[1]], first) and np.array_equal(pair[:, first.shape[1]:], second)
-    labels = {name: [[float(v) for v in line.split()] for line in text.splitlines()]
-              for name, text in {**_read_labels(a, "val"), **_read_labels(a, "val_pairs")}.items()}
-    expected = [[c, x / 2, y, w / 2, h] for c, x, y, w, h in labels[f"{left.stem}.txt"]] + \
-        [[c, (x + 1) / 2, y, w / 2, h] for c, x, y, w, h in labels[f"{right.stem}.txt"]]
-    assert expected and np.allclose(labels[f"{left.stem}__{right.stem}.txt"], expected, atol=1e-5)
-    assert yaml.safe_load((a / "data_val_pairs.yaml").read_text())["val"] == "images/val_pairs"
 
 
 @pytest.mark.parametrize("argv", [["--val-variants", "--val-scales", "0"], ["--val-scales", "-1", "--val-variants"],

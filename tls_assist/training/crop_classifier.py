@@ -329,7 +329,7 @@ def export(net, out: Path, classes: Sequence[str], family: str) -> None:
     onnx.save(proto, str(out))
 
 
-#: Extra held-out splits of a dataset reported per family when present (``dataset.build_val_variant``).
+#: Extra held-out splits of a dataset reported per family when present (``val_sets.build_val_variant``).
 HELD_OUT_VARIANTS: dict[str, tuple[str, ...]] = {"lights": ("val_tl_real",)}
 
 #: Colour (per-channel gain) augmentation per family: none for lights, whose state is their hue.

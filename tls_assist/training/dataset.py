@@ -235,7 +235,8 @@ def _random_window(rng: np.random.Generator, W: int, H: int, size: float) -> tup
     return float(rng.uniform(0, max(0, W - size))), float(rng.uniform(0, max(0, H - size))), size
 
 
-def _yolo_lines(boxes: Sequence, w: int, h: int) -> str:
+def yolo_lines(boxes: Sequence, w: int, h: int) -> str:
+    """YOLO label lines (class id, centre, size, relative to the w x h image) of (class, pixel box) pairs."""
     lines = []
     for cls, (x1, y1, x2, y2) in boxes:
         lines.append(f"{CLASS_ID[cls]} {(x1 + x2) / 2 / w:.6f} {(y1 + y2) / 2 / h:.6f} "
@@ -297,7 +298,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
     def save(split: str, name: str, img: np.ndarray, boxes: Sequence, origins: Sequence[str] | None = None) -> None:
         cv2.imwrite(str(tmp / "images" / split / f"{name}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
         h, w = img.shape[:2]
-        (tmp / "labels" / split / f"{name}.txt").write_text(_yolo_lines(boxes, w, h))
+        (tmp / "labels" / split / f"{name}.txt").write_text(yolo_lines(boxes, w, h))
         if origins is not None:
             write_origins(tmp / "origins" / split / f"{name}.txt", origins)
         img_counts[split] += 1
@@ -414,6 +415,8 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
 def main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
+    from tls_assist.training.val_sets import VAL_SCALES, build_val_variants
+
     ap = argparse.ArgumentParser(description="build the tls-assist YOLO dataset")
     ap.add_argument("out_dir")
     ap.add_argument("--data-root", default=None, help="the data packs (default: $TLS_ASSIST_DATA or shared/data)")
@@ -440,160 +443,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if a.val_variants:
         build_val_variants(a.out_dir, cfg, scales=a.val_scales)
     return 0
-
-
-#: Sizes of the resized held-out sets :func:`build_val_variants` writes by default.
-VAL_SCALES = (0.5,)
-
-
-def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: bool = False,
-                       scales: Sequence[float] = VAL_SCALES) -> None:
-    """The extra held-out sets :func:`build_val_variant` (one per origin of the pasted objects),
-    :func:`build_scaled_variant` (one per size in ``scales``) and :func:`build_paired_variant` (the full-size
-    frames and each resized set side by side)."""
-    ds_dir = Path(ds_dir)
-    for origin in VAL_ORIGINS:
-        if not (only_missing and (ds_dir / f"data_val_{origin}.yaml").exists()):
-            build_val_variant(ds_dir, origin, cfg)
-    for scale in scales:
-        if not (only_missing and (ds_dir / f"data_val_x{scale:g}.yaml").exists()):
-            build_scaled_variant(ds_dir, scale)
-    for source in ("val", *(f"val_x{scale:g}" for scale in scales)):
-        if not (only_missing and (ds_dir / f"data_{paired_name(source)}.yaml").exists()):
-            build_paired_variant(ds_dir, source)
-
-
-#: The pasted-object origins of the held-out sets :func:`build_val_variant` writes.
-VAL_ORIGINS = ("gtsrb", "icon", "tl_real")
-#: Real heads per held-out frame of the ``tl_real`` set (the 297 test-split heads over Town02's 184 frames).
-VAL_REAL_LIGHTS_PER_FRAME = (1, 1, 2, 2, 3)
-
-
-def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None = None) -> dict:
-    """Extra held-out set inside an existing dataset: all Town02 frames (their derived light labels) with
-    pasted objects only from ``origin``: signs ("gtsrb" = held-out GTSRB tracks, "icon" = icons) or real
-    traffic-light heads ("tl_real" = the tl_crops package's test split; no signs; an ``origins`` file per frame
-    tells them from the CARLA heads, so the evaluation scores them apart). Written as ``images/val_<origin>``,
-    ``labels/val_<origin>`` and ``data_val_<origin>.yaml``; seeded separately (seed + 1000) so the main
-    dataset is unchanged."""
-    cfg = cfg or DatasetConfig()
-    ds_dir = Path(ds_dir)
-    root = Path(cfg.data_root)
-    cdir = root / "carla_od"
-    split = f"val_{origin}"
-    for sub in ("images", "labels", "origins"):
-        d = ds_dir / sub / split
-        if d.exists():
-            shutil.rmtree(d)
-    for sub in ("images", "labels"):
-        (ds_dir / sub / split).mkdir(parents=True)
-    rng = np.random.default_rng(cfg.seed + 1000)
-    rows = compose.read_gtsrb_labels(root / "gtsrb_crops")
-    tracks = compose.split_gtsrb_tracks(rows, cfg.gtsrb_val_fraction, cfg.seed)
-    if origin == "gtsrb":
-        sources = compose.load_gtsrb(root / "gtsrb_crops", tracks["val"])
-    elif origin == "icon":
-        sources = compose.load_icons(root / "icons")
-    elif origin == "tl_real":
-        sources = compose.load_real_lights(root / "tl_crops", "test")
-    else:
-        raise ValueError(f"unknown origin {origin!r}")
-    counts: Counter = Counter()
-    n_img = 0
-    lights = origin == "tl_real"
-    for stem in [s for s in list_carla(root) if s.startswith(VAL_TOWNS)]:
-        fr = load_carla_frame(cdir / "images", cdir / "labels", stem)
-        n = int(rng.choice(VAL_REAL_LIGHTS_PER_FRAME if lights else cfg.signs_per_frame))
-        img, placed = compose.compose_frame(fr.image, sources, rng, n, [b for _, b in fr.boxes], lights=lights)
-        boxes = fr.boxes + [(p.cls, p.box) for p in placed]
-        cv2.imwrite(str(ds_dir / "images" / split / f"{stem}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
-        (ds_dir / "labels" / split / f"{stem}.txt").write_text(_yolo_lines(boxes, img.shape[1], img.shape[0]))
-        if lights:
-            write_origins(ds_dir / "origins" / split / f"{stem}.txt",
-                          ["carla"] * len(fr.boxes) + [p.origin for p in placed])
-        n_img += 1
-        counts.update(c for c, _ in boxes)
-    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
-    return {"split": split, "images": n_img, "boxes": {c: counts.get(c, 0) for c in ALL_CLASSES}}
-
-
-def _fresh_split_dirs(ds_dir: Path, source: str, split: str) -> None:
-    """Empty ``images`` / ``labels`` / ``origins`` folders for ``split``, one for each that ``source`` has."""
-    for sub in ("images", "labels", "origins"):
-        if (ds_dir / sub / source).is_dir():
-            d = ds_dir / sub / split
-            if d.exists():
-                shutil.rmtree(d)
-            d.mkdir(parents=True)
-
-
-def build_scaled_variant(ds_dir: str | Path, scale: float, source: str = "val") -> dict:
-    """The held-out frames of ``images/<source>`` resized by ``scale`` (INTER_AREA), labels unchanged (YOLO
-    labels are relative), as ``images/val_x<scale>`` and ``data_val_x<scale>.yaml``: at 0.5 the held-out
-    town's 15-50 px lights become the 8-25 px lights a 10-15 px target needs, of which the full-size frames
-    hold one."""
-    ds_dir = Path(ds_dir)
-    split = f"val_x{scale:g}"
-    _fresh_split_dirs(ds_dir, source, split)
-    n_img = 0
-    for path in sorted((ds_dir / "images" / source).glob("*.jpg")):
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if img is None:
-            raise FileNotFoundError(path)
-        size = (max(1, round(img.shape[1] * scale)), max(1, round(img.shape[0] * scale)))
-        cv2.imwrite(str(ds_dir / "images" / split / path.name), cv2.resize(img, size, interpolation=cv2.INTER_AREA),
-                    [cv2.IMWRITE_JPEG_QUALITY, 95])
-        for sub in ("labels", "origins"):
-            label = ds_dir / sub / source / f"{path.stem}.txt"
-            if label.is_file():
-                shutil.copy(label, ds_dir / sub / split / label.name)
-        n_img += 1
-    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
-    return {"split": split, "images": n_img, "scale": scale}
-
-
-def paired_name(source: str) -> str:
-    """The split of ``source``'s frames side by side: ``val`` -> ``val_pairs``, ``val_x0.75`` -> ``val_pairs_x0.75``."""
-    return source.replace("val", "val_pairs", 1)
-
-
-def build_paired_variant(ds_dir: str | Path, source: str = "val") -> dict:
-    """The held-out frames of ``images/<source>`` two by two side by side (file order; an odd last frame left
-    out), labels and origins of both, as ``images/<paired_name(source)>`` (PNG: the frames' pixels unchanged) and
-    its ``data_*.yaml``: a 1280x380 frame with every object at its own size, for what is measured on wide frames
-    (a panorama's width) that a 640-wide frame does not show, e.g. ``detection.focus_imgsz``."""
-    ds_dir = Path(ds_dir)
-    split = paired_name(source)
-    _fresh_split_dirs(ds_dir, source, split)
-    frames = sorted((ds_dir / "images" / source).glob("*.jpg"))
-    n_img = 0
-    for left, right in zip(frames[0::2], frames[1::2]):
-        images = [cv2.imread(str(p), cv2.IMREAD_COLOR) for p in (left, right)]
-        if any(img is None for img in images):
-            raise FileNotFoundError(left if images[0] is None else right)
-        if images[0].shape != images[1].shape:
-            raise ValueError(f"{left.name} and {right.name} differ in size; cannot put them side by side")
-        stem = f"{left.stem}__{right.stem}"
-        cv2.imwrite(str(ds_dir / "images" / split / f"{stem}.png"), np.concatenate(images, axis=1))
-        label_lines, origins = [], []
-        for k, path in enumerate((left, right)):  # x and width halve, the right frame's shifted by half
-            lines = _lines(ds_dir / "labels" / source / f"{path.stem}.txt")
-            for line in lines:
-                cls, x, y, w, h = line.split()
-                label_lines.append(f"{cls} {(float(x) + k) / 2:.6f} {y} {float(w) / 2:.6f} {h}")
-            tokens = _lines(ds_dir / "origins" / source / f"{path.stem}.txt")
-            origins += tokens if len(tokens) == len(lines) else ["-"] * len(lines)  # "-": origin unknown
-        (ds_dir / "labels" / split / f"{stem}.txt").write_text("".join(f"{line}\n" for line in label_lines))
-        if (ds_dir / "origins" / source).is_dir():
-            write_origins(ds_dir / "origins" / split / f"{stem}.txt", origins)
-        n_img += 1
-    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
-    return {"split": split, "images": n_img, "source": source}
-
-
-def _lines(path: Path) -> list[str]:
-    """The non-empty lines of a label or origins file ([] when there is none)."""
-    return [line for line in path.read_text().split("\n") if line.strip()] if path.is_file() else []
 
 
 if __name__ == "__main__":

@@ -36,7 +36,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from tls_assist.training.dataset import VAL_ORIGINS, build_dataset, dataset_config
+from tls_assist.training.dataset import build_dataset, dataset_config
+from tls_assist.training.val_sets import VAL_ORIGINS, build_val_variants
 from tls_assist.types import ALL_CLASSES
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -313,7 +314,7 @@ def evaluate(weights: Path, run_dir: Path, imgsz: int, tile_imgsz: int, threads:
     out = {}
     sets = [("val_full_frames", ds / "data_full.yaml", imgsz, "val"),
             ("val_tiles", ds / "data.yaml", tile_imgsz, "val_tiles")]
-    for origin in VAL_ORIGINS:  # pasted objects of one origin only (built by dataset.build_val_variant)
+    for origin in VAL_ORIGINS:  # pasted objects of one origin only (built by val_sets.build_val_variant)
         if (ds / f"data_val_{origin}.yaml").exists():
             what = "lights" if origin == "tl_real" else "signs"
             sets.append((f"val_full_frames_{origin}_{what}", ds / f"data_val_{origin}.yaml", imgsz, f"val_{origin}"))
@@ -509,8 +510,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         if len(lines) > 1:  # Ultralytics' cumulative `time` column (seconds of training incl. per-epoch val)
             extra["train_seconds"] = round(float(lines[-1].split(",")[1]))
     if not a.skip_eval:
-        from tls_assist.training.dataset import build_val_variants
-
         build_val_variants(run_dir / "dataset", dataset_config(a.seed, p["dataset"], a.dataset_set, a.data_root),
                            only_missing=True)
         extra["metrics_onnx"] = evaluate(onnx_path, run_dir, p["eval_imgsz"], p["train"]["imgsz"], p["threads"])

@@ -1,0 +1,69 @@
+"""The extra held-out sets of a built dataset: one sign origin, real heads with their origins, resized frames,
+frames side by side (each built into one small dataset shared by the tests, see conftest)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from training_helpers import read_labels
+from tls_assist.training import dataset as ds
+from tls_assist.training import val_sets as vs
+from tls_assist.types import ALL_CLASSES
+
+
+@pytest.mark.parametrize("origin, has_speed_90", [("gtsrb", False), ("icon", True)])
+def test_val_variant_uses_one_sign_origin(small_builds, origin, has_speed_90):
+    a, _, _, _ = small_builds
+    out = vs.build_val_variant(a, origin, ds.DatasetConfig(seed=5))
+    assert out["images"] == 184  # every Town02 frame
+    assert (out["boxes"]["speed_90"] > 0) == has_speed_90  # GTSRB has no speed_90
+    assert all(p.name.startswith("Town02") for p in (a / "images" / f"val_{origin}").glob("*.jpg"))
+    assert yaml.safe_load((a / f"data_val_{origin}.yaml").read_text())["val"] == f"images/val_{origin}"
+
+
+def test_real_light_variant_holds_the_test_split_heads_with_their_origins(small_builds):
+    a, _, _, _ = small_builds
+    out = vs.build_val_variant(a, "tl_real", ds.DatasetConfig(seed=5))
+    assert out["images"] == 184
+    assert sum(out["boxes"][s] for s in ("stop", "yield", "speed_30", "speed_60", "speed_90")) == 0  # lights only
+    pasted = 0
+    for label in sorted((a / "labels" / "val_tl_real").glob("*.txt")):
+        lines = label.read_text().splitlines()
+        origins = (a / "origins" / "val_tl_real" / label.name).read_text().split()
+        assert len(origins) == len(lines) and set(origins) <= {"carla", "tl_real"}
+        pasted += origins.count("tl_real")
+        assert all(ALL_CLASSES[int(line.split()[0])] in ("red", "yellow", "green") for line in lines)
+    assert pasted >= 184  # one to three heads per frame
+
+
+@pytest.mark.parametrize("scale, split", [(0.5, "val_x0.5"), (0.75, "val_x0.75")])
+def test_scaled_variant_resizes_the_frames_and_keeps_the_labels(small_builds, scale, split):
+    a = small_builds[0]
+    info = vs.build_scaled_variant(a, scale)
+    assert info["split"] == split and info["images"] == len(list((a / "images" / "val").glob("*.jpg")))
+    for src in sorted((a / "images" / "val").glob("*.jpg")):
+        full, small = cv2.imread(str(src)), cv2.imread(str(a / "images" / split / src.name))
+        assert small.shape[:2] == (round(full.shape[0] * scale), round(full.shape[1] * scale))
+    assert read_labels(a, split) == read_labels(a, "val")
+    assert yaml.safe_load((a / f"data_{split}.yaml").read_text())["val"] == f"images/{split}"
+
+
+def test_paired_variant_puts_two_frames_side_by_side_with_both_labels(small_builds):
+    a = small_builds[0]
+    frames = sorted((a / "images" / "val").glob("*.jpg"))
+    info = vs.build_paired_variant(a, "val")
+    assert info["split"] == "val_pairs" and info["images"] == len(frames) // 2
+    left, right = frames[0], frames[1]
+    pair = cv2.imread(str(a / "images" / "val_pairs" / f"{left.stem}__{right.stem}.png"))
+    first, second = cv2.imread(str(left)), cv2.imread(str(right))
+    assert pair.shape == (first.shape[0], 2 * first.shape[1], 3)
+    assert np.array_equal(pair[:, :first.shape[1]], first) and np.array_equal(pair[:, first.shape[1]:], second)
+    labels = {name: [[float(v) for v in line.split()] for line in text.splitlines()]
+              for name, text in {**read_labels(a, "val"), **read_labels(a, "val_pairs")}.items()}
+    expected = [[c, x / 2, y, w / 2, h] for c, x, y, w, h in labels[f"{left.stem}.txt"]] + \
+        [[c, (x + 1) / 2, y, w / 2, h] for c, x, y, w, h in labels[f"{right.stem}.txt"]]
+    assert expected and np.allclose(labels[f"{left.stem}__{right.stem}.txt"], expected, atol=1e-5)
+    assert yaml.safe_load((a / "data_val_pairs.yaml").read_text())["val"] == "images/val_pairs"
