@@ -60,10 +60,10 @@ def _inside(box: Sequence[float], corner: tuple[int, int], size: int, margin: fl
 
 class FocusDetector:
     """Wraps an ``OnnxDetector``: frames whose longest side is over ``max_side`` are seen shrunk to it, and up
-    to ``max_windows`` full-resolution windows around its small proposals at or above ``window_floors`` (the
-    pipeline's proposal floors, so that an evaluation run lower picks the same windows) see those places as the
-    full frame would. Frames no larger than ``max_side`` are seen as they are. Same interface as the detector it
-    wraps."""
+    to ``max_windows`` full-resolution windows around its small proposals of at least ``window_floor`` (whatever
+    the detector's own floors, so that an evaluation run lower opens the same windows as the pipeline) see those
+    places as the full frame would. Frames no larger than ``max_side`` are seen as they are. Same interface as
+    the detector it wraps."""
 
     def __init__(self, detector, max_side: int, max_windows: int = 8, window_floor: float = WINDOW_FLOOR) -> None:
         self.inner = detector
@@ -71,8 +71,9 @@ class FocusDetector:
         self.max_windows = int(max_windows)
         # the shrunk pass proposes down to the window floor for the classes the detector reports, whatever its
         # own floors (an evaluation's are lower, the pipeline's higher): both pick the same windows
-        self._floors = np.where(np.isfinite(detector.thresholds), np.minimum(detector.thresholds, window_floor),
-                                np.inf).astype(np.float32)
+        self._shrunk_floors = np.where(np.isfinite(detector.thresholds),
+                                       np.minimum(detector.thresholds, window_floor), np.inf).astype(np.float32)
+        self._own_floors = dict(zip(detector.model_classes, detector.thresholds.tolist()))
         self.window_floor = float(window_floor)
         self.class_names = detector.class_names
 
@@ -95,7 +96,7 @@ class FocusDetector:
         small = cv2.resize(image, (max(1, round(w * s)), max(1, round(h * s))), interpolation=cv2.INTER_AREA)
         sx, sy = small.shape[1] / w, small.shape[0] / h
         return [Detection(d.cls, d.conf, (d.box[0] / sx, d.box[1] / sy, d.box[2] / sx, d.box[3] / sy))
-                for d in self.inner.detect_at(small, self._floors)]
+                for d in self.inner.detect_at(small, self._shrunk_floors)]
 
     def windows(self, image: np.ndarray, found: Sequence[Detection]) -> list[tuple[int, int]]:
         """Top-left corners of the full-resolution windows: one per small proposal of at least the window floor,
@@ -123,8 +124,7 @@ class FocusDetector:
             return self.inner.detect(image)  # the detector's own error names a wrong input
         proposed = self.shrunk_pass(image)
         corners = self.windows(image, proposed)
-        floors = dict(zip(self.inner.model_classes, self.inner.thresholds.tolist()))
-        found = [d for d in proposed if d.conf >= floors[d.cls]]  # what the detector itself would report
+        found = [d for d in proposed if d.conf >= self._own_floors[d.cls]]  # what the detector itself reports
         kept = [d for d in found
                 if d.box[3] - d.box[1] >= REPLACED_PX or not any(_inside(d.box, c, WINDOW) for c in corners)]
         seen: list[Detection] = []
