@@ -27,3 +27,12 @@ def detect_explained(detector: Detector, image: np.ndarray) -> tuple[list[Detect
         return detector.detect(image), []
     found, notes = explain(image)
     return found, list(notes)
+
+
+def in_frame_pixels(detections: Sequence[Detection], view_hw: tuple[int, int], frame_hw: tuple[int, int]
+                    ) -> list[Detection]:
+    """Detections made on a resized view of a frame (``view_hw`` pixels), their boxes in the frame's
+    (``frame_hw``) pixels: the exact ratios of the two sizes, since rounding made the view's sides."""
+    sy, sx = view_hw[0] / frame_hw[0], view_hw[1] / frame_hw[1]
+    return [Detection(d.cls, d.conf, (d.box[0] / sx, d.box[1] / sy, d.box[2] / sx, d.box[3] / sy))
+            for d in detections]

@@ -17,6 +17,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from tls_assist.detection.base import in_frame_pixels
 from tls_assist.types import Detection, family, iou
 
 #: The smallest object (first-pass network pixels) the coarse pass reports: the first pass finds every held-out
@@ -54,13 +55,8 @@ class CoarsePassDetector:
         if min(small_w, small_h) < 8 or self.inner.fixed_hw is not None:
             return []  # a frame this small holds no object too large for the first pass
         small = cv2.resize(image, (small_w, small_h), interpolation=cv2.INTER_AREA)
-        sx, sy = small_w / w, small_h / h
-        out = []
-        for d in self.inner.detect(small):
-            box = (d.box[0] / sx, d.box[1] / sy, d.box[2] / sx, d.box[3] / sy)
-            if (box[3] - box[1]) * first >= LARGE_PX:
-                out.append(Detection(d.cls, d.conf, box))
-        return out
+        return [d for d in in_frame_pixels(self.inner.detect(small), small.shape[:2], (h, w))
+                if (d.box[3] - d.box[1]) * first >= LARGE_PX]
 
     def detect(self, image: np.ndarray) -> list[Detection]:
         found = self.inner.detect(image)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from tls_assist.detection.base import in_frame_pixels
 from tls_assist.types import Detection
 
 #: The most a frame is enlarged: the training tiles were enlarged up to 2x, so a frame enlarged more shows
@@ -65,14 +66,8 @@ class EnlargingDetector:
         seen = self.enlarged(image) if isinstance(image, np.ndarray) and image.ndim == 3 else image
         if seen is image:
             return []
-        # the exact ratios of the two sizes, not the nominal scale: rounding made the enlarged frame's sides
-        sx, sy = seen.shape[1] / image.shape[1], seen.shape[0] / image.shape[0]
-        out = []
-        for d in self.inner.detect(seen):
-            box = (d.box[0] / sx, d.box[1] / sy, d.box[2] / sx, d.box[3] / sy)
-            if box[3] - box[1] < SMALL_PX:
-                out.append(Detection(d.cls, d.conf, box))
-        return out
+        return [d for d in in_frame_pixels(self.inner.detect(seen), seen.shape[:2], image.shape[:2])
+                if d.box[3] - d.box[1] < SMALL_PX]
 
     def detect(self, image: np.ndarray) -> list[Detection]:
         found = self.inner.detect(image)

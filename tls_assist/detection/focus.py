@@ -21,6 +21,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from tls_assist.detection.base import in_frame_pixels
 from tls_assist.types import Detection, family, iou
 
 #: Side of a full-resolution window, frame pixels (= network pixels: the window is not enlarged). A head or a
@@ -94,9 +95,7 @@ class FocusDetector:
         h, w = image.shape[:2]
         s = self.scale((h, w))
         small = cv2.resize(image, (max(1, round(w * s)), max(1, round(h * s))), interpolation=cv2.INTER_AREA)
-        sx, sy = small.shape[1] / w, small.shape[0] / h
-        return [Detection(d.cls, d.conf, (d.box[0] / sx, d.box[1] / sy, d.box[2] / sx, d.box[3] / sy))
-                for d in self.inner.detect_at(small, self._shrunk_floors)]
+        return in_frame_pixels(self.inner.detect_at(small, self._shrunk_floors), small.shape[:2], (h, w))
 
     def windows(self, image: np.ndarray, found: Sequence[Detection]) -> list[tuple[int, int]]:
         """Top-left corners of the full-resolution windows: one per small proposal of at least the window floor,
