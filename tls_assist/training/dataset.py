@@ -427,7 +427,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="also write the extra held-out sets: signs of one origin (data_val_icon.yaml, "
                          "data_val_gtsrb.yaml), real traffic-light heads of the tl_crops test split "
                          "(data_val_tl_real.yaml), the frames at half size (data_val_x0.5.yaml) and the frames "
-                         "two by two side by side (data_val_pairs.yaml, data_val_pairs_x0.5.yaml)")
+                         "two by two side by side (data_val_pairs.yaml, data_val_pairs_tl_real.yaml, "
+                         "data_val_pairs_x0.5.yaml)")
     ap.add_argument("--val-scales", type=float, nargs="+", default=list(VAL_SCALES), metavar="S",
                     help="with --val-variants: the sizes of the resized held-out sets, data_val_x<S>.yaml "
                          "(default: 0.5); e.g. 0.75 shows what a detector input of 0.75 of the panorama would see")

@@ -4,7 +4,7 @@
 * ``val_<origin>``: every Town02 frame with pasted objects of one origin only (held-out GTSRB tracks, icons, or
   the real heads of the ``tl_crops`` test split), so that each is scored apart;
 * ``val_x<scale>``: the held-out frames resized (small objects the full-size frames hardly hold);
-* ``val_pairs`` / ``val_pairs_x<scale>``: those frames two by two side by side (a panorama's width with every
+* ``val_pairs`` / ``val_pairs_tl_real`` / ``val_pairs_x<scale>``: those frames two by two side by side (a panorama's width with every
   object at its own size).
 
 Everything is seeded or a pure function of the built frames, like the dataset itself.
@@ -33,7 +33,7 @@ def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: boo
                        scales: Sequence[float] = VAL_SCALES) -> None:
     """The extra held-out sets :func:`build_val_variant` (one per origin of the pasted objects),
     :func:`build_scaled_variant` (one per size in ``scales``) and :func:`build_paired_variant` (the full-size
-    frames and each resized set side by side)."""
+    frames, the real-head set and each resized set side by side)."""
     ds_dir = Path(ds_dir)
     for origin in VAL_ORIGINS:
         if not (only_missing and (ds_dir / f"data_val_{origin}.yaml").exists()):
@@ -41,7 +41,7 @@ def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: boo
     for scale in scales:
         if not (only_missing and (ds_dir / f"data_val_x{scale:g}.yaml").exists()):
             build_scaled_variant(ds_dir, scale)
-    for source in ("val", *(f"val_x{scale:g}" for scale in scales)):
+    for source in ("val", "val_tl_real", *(f"val_x{scale:g}" for scale in scales)):
         if not (only_missing and (ds_dir / f"data_{paired_name(source)}.yaml").exists()):
             build_paired_variant(ds_dir, source)
 
