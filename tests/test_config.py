@@ -64,6 +64,8 @@ def test_overrides(overrides, check):
         ("detection: {lamp_look_windows: -1}", "lamp_look_windows must be >= 0"),
         ("detection: {min_imgsz: -640}", "min_imgsz must be >= 0"),
         ("detection: {coarse_factor: -8}", "coarse_factor must be >= 0"),
+        ("detection: {focus_imgsz: 100}", "focus_imgsz must be 0 (off) or at least 160"),
+        ("detection: {focus_imgsz: -640}", "focus_imgsz must be 0 (off) or at least 160"),
         ("detection: {lamp_look_zoom: 0.5}", "lamp_look_zoom must lie in [1, 4]"),
         ("detection: {lamp_look_rows: 0}", "lamp_look_rows must lie in (0, detection.rows = 0.8]"),
         ("detection: {lamp_look_rows: 0.9}", "lamp_look_rows must lie in (0, detection.rows = 0.8]"),
