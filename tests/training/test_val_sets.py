@@ -67,3 +67,23 @@ def test_paired_variant_puts_two_frames_side_by_side_with_both_labels(small_buil
         [[c, (x + 1) / 2, y, w / 2, h] for c, x, y, w, h in labels[f"{right.stem}.txt"]]
     assert expected and np.allclose(labels[f"{left.stem}__{right.stem}.txt"], expected, atol=1e-5)
     assert yaml.safe_load((a / "data_val_pairs.yaml").read_text())["val"] == "images/val_pairs"
+
+
+def test_frames_of_two_sizes_cannot_be_paired_and_say_which(tmp_path):
+    for name, width in (("a", 640), ("b", 320)):
+        (tmp_path / "images" / "val").mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(tmp_path / "images" / "val" / f"{name}.jpg"), np.zeros((380, width, 3), np.uint8))
+    with pytest.raises(ValueError, match="a.jpg and b.jpg differ in size"):
+        vs.build_paired_variant(tmp_path, "val")
+
+
+def test_the_dataset_command_says_when_the_extra_sets_fail(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(ds, "build_dataset", lambda out, cfg: {"images": {}, "boxes": {}, "light_states_all_frames": {}})
+
+    def unpairable(*args, **kwargs):
+        raise ValueError("a.jpg and b.jpg differ in size; cannot put them side by side")
+
+    monkeypatch.setattr(vs, "build_val_variants", unpairable)
+    assert ds.main([str(tmp_path / "ds"), "--val-variants"]) == 1
+    err = capsys.readouterr().err
+    assert "could not be written (a.jpg and b.jpg differ in size" in err and "the dataset itself is complete" in err

@@ -37,6 +37,7 @@ import json
 import math
 import os
 import shutil
+import sys
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -442,7 +443,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     stats = build_dataset(a.out_dir, cfg)
     print(json.dumps({k: stats[k] for k in ("images", "boxes", "light_states_all_frames")}, indent=2))
     if a.val_variants:
-        build_val_variants(a.out_dir, cfg, scales=a.val_scales)
+        try:
+            build_val_variants(a.out_dir, cfg, scales=a.val_scales)
+        except (OSError, ValueError) as e:  # an unreadable or odd held-out frame: say which, keep the dataset
+            print(f"dataset: the extra held-out sets could not be written ({e}); the dataset itself is complete",
+                  file=sys.stderr)
+            return 1
     return 0
 
 
