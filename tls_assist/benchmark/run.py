@@ -174,8 +174,8 @@ def _detector_facts(detectors: Mapping[str, Any], image_hw: tuple[int, int] | No
                 item["focus"] = {"imgsz": focus.max_side, "windows": focus.max_windows}
             if image_hw is not None:
                 # the first pass's input: the frame itself, or shrunk by the coarse-to-fine layer
-                s = focus.scale(image_hw) if focus is not None else 1.0
-                seen_hw = (inner.seen_height(round(image_hw[0] * s)), round(image_hw[1] * s))
+                h, w = focus.shrunk_hw(image_hw) if focus is not None else image_hw
+                seen_hw = (inner.seen_height(h), w)
                 item["input_shape"] = list(inner.plan(seen_hw).buffer.shape)
         facts.append(item)
     return facts

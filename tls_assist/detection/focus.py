@@ -89,13 +89,17 @@ class FocusDetector:
             return 1.0
         return self.max_side / longest
 
+    def shrunk_hw(self, hw: tuple[int, int]) -> tuple[int, int]:
+        """The size of a frame of ``hw`` pixels as the first pass sees it (before the detector's top rows)."""
+        s = self.scale(hw)
+        return max(1, round(hw[0] * s)), max(1, round(hw[1] * s))
+
     def shrunk_pass(self, image: np.ndarray) -> list[Detection]:
         """The first pass over the frame shrunk to ``max_side``, down to the window floor, boxes in the frame's
         pixels."""
-        h, w = image.shape[:2]
-        s = self.scale((h, w))
-        small = cv2.resize(image, (max(1, round(w * s)), max(1, round(h * s))), interpolation=cv2.INTER_AREA)
-        return in_frame_pixels(self.inner.detect_at(small, self._shrunk_floors), small.shape[:2], (h, w))
+        h, w = self.shrunk_hw(image.shape[:2])
+        small = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+        return in_frame_pixels(self.inner.detect_at(small, self._shrunk_floors), (h, w), image.shape[:2])
 
     def windows(self, image: np.ndarray, found: Sequence[Detection]) -> list[tuple[int, int]]:
         """Top-left corners of the full-resolution windows: one per small proposal of at least the window floor,
