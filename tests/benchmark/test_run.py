@@ -132,6 +132,10 @@ def test_cli_tiny_run_with_the_shipped_model_writes_json(tmp_path, capsys):
     assert isinstance(data["pipeline_ms_p50"], float) and data["paper_ms_p50"] is None and data["ratio"] is None
     assert data["ours"]["detectors"][0]["input_shape"] == [1, 3, 160, 320]  # the top 0.8 of 720x1280, / 4
     assert data["ours"]["detectors"][0]["lamp_look"] == {"windows": 8, "zoom": 1.5, "rows": 0.65}
+    floor = data["ours"]["detector_breakdown"][0]["compute_floor"]  # the network's least time on this CPU
+    assert floor["input_shape"] == [1, 3, 160, 320] and floor["precision"] in ("float32", "int8")
+    assert floor["measured_ms"] == round(data["ours"]["detector_breakdown"][0]["inference_ms"]["p50"], 1)
+    assert "Compute floor (lights+signs): the network's" in table
     assert data["command"].startswith("tls-assist bench --frames 2")
 
 

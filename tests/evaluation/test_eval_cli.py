@@ -98,6 +98,14 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     assert inputs == {"720x1280", "380x640"}
     assert m["panorama_median_ms"] > 0
     assert {t["key"] for t in m["targets"]} >= {"light_ge15_recall", "light_state_accuracy", "latency_720x1280"}
+    # what limits the panorama's latency: the first pass's compute floor, on the onnxruntime CPU rows
+    (pano,) = [r for r in m["latency"]["rows"] if r["backend"] == "onnxruntime-cpu" and r["input"] == "720x1280"]
+    floor = pano["compute_floor"]
+    assert floor["input_shape"] == [1, 3, 384, 640] and floor["floor_ms"] > 0  # --imgsz 640, every row
+    assert not any("compute_floor" in r for r in m["latency"]["rows"] if r is not pano)
+    (latency_target,) = [t for t in m["targets"] if t["key"] == "latency_720x1280"]
+    assert latency_target["note"].startswith(f"compute floor {floor['floor_ms']:.1f} ms here (")
+    assert "| compute floor ms |" in text and "* compute floor (onnxruntime-cpu, threads auto, 720x1280): " in text
     sheets = m["contact_sheets"]["sheets"]
     assert sheets["signs_misses"]["count"] == 1  # the fake yield sign, nothing else
     assert sum(s["count"] for s in sheets.values()) == 1

@@ -8,44 +8,6 @@ import pytest
 from tls_assist.evaluation import latency
 
 
-def varint(n: int) -> bytes:
-    out = bytearray()
-    while True:
-        b = n & 0x7F
-        n >>= 7
-        out.append(b | (0x80 if n else 0))
-        if not n:
-            return bytes(out)
-
-
-def field(number: int, payload: bytes) -> bytes:  # length-delimited
-    return varint(number << 3 | 2) + varint(len(payload)) + payload
-
-
-def tensor(dims: list[int], packed: bool) -> bytes:
-    if packed:
-        body = field(1, b"".join(varint(d) for d in dims))
-    else:
-        body = b"".join(varint(1 << 3 | 0) + varint(d) for d in dims)
-    body += varint(2 << 3 | 0) + varint(1)  # data_type FLOAT
-    body += field(9, b"\0" * 4 * int(np.prod(dims)))  # raw_data
-    return body
-
-
-@pytest.mark.parametrize("tensors, expected", [
-    ([([3, 4], True), ([5], False)], 17),
-    ([([16, 3, 3, 3], True), ([16], True)], 448),
-    ([], 0),
-])
-def test_parameter_count_from_the_protobuf(tmp_path, tensors, expected):
-    graph = field(1, field(4, b"Conv"))  # a node (ignored)
-    graph += b"".join(field(5, tensor(d, p)) for d, p in tensors)
-    model = varint(1 << 3 | 0) + varint(8) + field(7, graph)  # ir_version, graph
-    path = tmp_path / "m.onnx"
-    path.write_bytes(model)
-    assert latency.count_parameters_protobuf(path) == expected
-
-
 def test_unreadable_file_gives_no_parameter_count(tmp_path):
     path = tmp_path / "bad.onnx"
     path.write_bytes(b"\xff" * 3)

@@ -36,7 +36,9 @@ from tls_assist.benchmark import paper_models
 from tls_assist.benchmark.frames import SOURCE_FOV_DEG, ThreeView, coverage, example_frames, load_three_views
 from tls_assist.benchmark.stats import summary
 from tls_assist.config import DEFAULT_MODEL, INT8_MODEL, SHIPPED, PipelineConfig, load_config
-from tls_assist.detection import FocusDetector, LampLookDetector, OnnxDetector, TwoStageDetector, layer
+from tls_assist.detection import (FocusDetector, LampLookDetector, OnnxDetector, TwoStageDetector, first_pass_input,
+                                  layer)
+from tls_assist.benchmark.compute_floor import compute_floor
 from tls_assist.detection.lamp_look import INPUT_SIDE
 from tls_assist.detection.yolo_decode import decode_yolo
 from tls_assist.errors import ConfigError
@@ -173,10 +175,7 @@ def _detector_facts(detectors: Mapping[str, Any], image_hw: tuple[int, int] | No
             if focus is not None:
                 item["focus"] = {"imgsz": focus.max_side, "windows": focus.max_windows}
             if image_hw is not None:
-                # the first pass's input: the frame itself, or shrunk by the coarse-to-fine layer
-                h, w = focus.shrunk_hw(image_hw) if focus is not None else image_hw
-                seen_hw = (inner.seen_height(h), w)
-                item["input_shape"] = list(inner.plan(seen_hw).buffer.shape)
+                item["input_shape"] = first_pass_input(det, image_hw)
         facts.append(item)
     return facts
 
@@ -288,6 +287,10 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
             "decode_ms": _median_ms(lambda _: decode_yolo(output, plan, hw, det.thresholds, det.nms_iou), runs),
             "raw_candidates": int(output.shape[-1]),
         })
+        if det.backend == "onnxruntime" and det.provider == "CPUExecutionProvider":
+            out[-1]["compute_floor"] = compute_floor(det.path, plan.buffer.shape,
+                                                     det.session.get_session_options().intra_op_num_threads,
+                                                     out[-1]["inference_ms"]["p50"])
         found = det.detect(image)
         look = layer(wrapper, LampLookDetector)
         if look is not None:

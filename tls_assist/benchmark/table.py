@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from tls_assist.benchmark import compute_floor
 from tls_assist.benchmark.machine import one_line
 
 _STAGE_NAMES = {
@@ -153,6 +154,9 @@ def markdown(result: dict[str, Any]) -> str:
             out.append(_row([b["families"], _shape(b["input_shape"]), _f(b["letterbox_ms"]["p50"], 2),
                              _f(b["inference_ms"]["p50"], 2), _f(b["decode_ms"]["p50"], 2), look, classify]))
         out.append("")
+        for b in ours["detector_breakdown"]:
+            if b.get("compute_floor"):
+                out += [f"Compute floor ({b['families']}): {compute_floor.describe(b['compute_floor'])}.", ""]
 
     out += ["## Inference backends (ours)", "",
             _row(["backend", "provider", "status", "median ms", "p95 ms", "detections / frame", "other CPU"]),

@@ -10,7 +10,8 @@ from tls_assist.detection.enlarge import EnlargingDetector
 from tls_assist.detection.focus import FocusDetector
 from tls_assist.detection.lamp_look import LampLookDetector
 from tls_assist.detection.onnx_detector import OnnxDetector
-from tls_assist.detection.stage import StageOptions, detection_stage, layer, layers
+from tls_assist.detection.stage import StageOptions, detection_stage, first_pass_input, layer, layers
 
 __all__ = ["CoarsePassDetector", "CropClassifier", "Detector", "EnlargingDetector", "FocusDetector", "LampLookDetector",
-           "OnnxDetector", "StageOptions", "TwoStageDetector", "detection_stage", "layer", "layers"]
+           "OnnxDetector", "StageOptions", "TwoStageDetector", "detection_stage", "first_pass_input", "layer",
+           "layers"]

@@ -11,6 +11,7 @@ from tls_assist.detection.crop_classifier import CropClassifier, TwoStageDetecto
 from tls_assist.detection.enlarge import EnlargingDetector
 from tls_assist.detection.focus import FocusDetector
 from tls_assist.detection.lamp_look import LampLookDetector
+from tls_assist.detection.onnx_detector import OnnxDetector
 from tls_assist.types import LIGHT_STATES
 
 
@@ -78,3 +79,14 @@ def layers(detector) -> list:
 def layer(detector, kind: type):
     """The first layer of ``detector`` that is a ``kind``, or None."""
     return next((d for d in layers(detector) if isinstance(d, kind)), None)
+
+
+def first_pass_input(detector, hw: tuple[int, int]) -> list[int] | None:
+    """The network input shape (NCHW) of the stage's first pass over a frame of ``hw`` pixels: the frame itself,
+    or shrunk by the coarse-to-fine layer, cut to the rows the detector sees; None without an ONNX session."""
+    inner = layer(detector, OnnxDetector)
+    if inner is None:
+        return None
+    focus = layer(detector, FocusDetector)
+    h, w = focus.shrunk_hw(hw) if focus is not None else hw
+    return list(inner.plan((inner.seen_height(h), w)).buffer.shape)

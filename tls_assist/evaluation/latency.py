@@ -5,11 +5,13 @@
   warm-up, at the operating thresholds, on a 720x1280 frame (the panorama) and on the dataset's own frame size.
   Backends: onnxruntime on the CPU (always, with each thread setting asked for), onnxruntime CUDA where
   ``CUDAExecutionProvider`` is available, OpenVINO on the CPU where the ``openvino`` package is importable; the
-  others are reported as skipped with the reason.
+  others are reported as skipped with the reason. Each onnxruntime CPU row of the panorama also carries the
+  compute floor of its first pass (``tls_assist.benchmark.compute_floor``): the least time the network's
+  multiply-accumulates can take on this CPU, to tell a target out of the hardware's reach from one missed.
 * Size: the file size in MB (10^6 bytes) and the parameter count, the number of elements of the graph's
   initializers (weights and biases after export, so BatchNorm is already folded in). It is read with the
-  ``onnx`` package when importable, else with the small protobuf reader below (``onnx`` is not a runtime
-  dependency); ``None`` if neither can read the file.
+  ``onnx`` package when importable, else with the protobuf reader of ``tls_assist.onnx_wire`` (``onnx`` is not a
+  runtime dependency); ``None`` if neither can read the file.
 """
 
 from __future__ import annotations
@@ -21,79 +23,16 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from tls_assist import onnx_wire
+from tls_assist.benchmark.compute_floor import compute_floor
 from tls_assist.benchmark.stats import summary
-from tls_assist.detection.stage import StageOptions
+from tls_assist.detection.stage import StageOptions, first_pass_input
 
 PANORAMA_HW = (720, 1280)
+PANORAMA_NAME = "720x1280"
 
 
 # --- model size -------------------------------------------------------------------------------------------------
-
-
-def _varint(buf: memoryview, pos: int) -> tuple[int, int]:
-    result = shift = 0
-    while True:
-        b = buf[pos]
-        pos += 1
-        result |= (b & 0x7F) << shift
-        if not b & 0x80:
-            return result, pos
-        shift += 7
-
-
-def _fields(buf: memoryview, start: int = 0, end: int | None = None):
-    """Yield (field number, wire type, value) of one protobuf message; LEN values are (start, end) offsets."""
-    pos, end = start, len(buf) if end is None else end
-    while pos < end:
-        key, pos = _varint(buf, pos)
-        number, wire = key >> 3, key & 7
-        if wire == 0:
-            value, pos = _varint(buf, pos)
-        elif wire == 1:
-            value, pos = None, pos + 8
-        elif wire == 2:
-            n, pos = _varint(buf, pos)
-            value, pos = (pos, pos + n), pos + n
-        elif wire == 5:
-            value, pos = None, pos + 4
-        else:
-            raise ValueError(f"unsupported protobuf wire type {wire}")
-        yield number, wire, value
-
-
-def _tensor_elements(buf: memoryview, start: int, end: int) -> int:
-    dims: list[int] = []
-    for number, wire, value in _fields(buf, start, end):
-        if number == 1:  # TensorProto.dims (int64, packed or not)
-            if wire == 0:
-                dims.append(value)
-            elif wire == 2:
-                p, e = value
-                while p < e:
-                    d, p = _varint(buf, p)
-                    dims.append(d)
-    return int(np.prod(dims)) if dims else 1
-
-
-def count_parameters_protobuf(path: str | Path) -> int:
-    """Sum of initializer elements, read from the ONNX protobuf wire format without the ``onnx`` package
-    (ModelProto.graph = 7, GraphProto.initializer = 5, GraphProto.sparse_initializer = 15, TensorProto.dims = 1,
-    SparseTensorProto.values = 1)."""
-    buf = memoryview(Path(path).read_bytes())
-    total = 0
-    for number, wire, value in _fields(buf):
-        if number != 7 or wire != 2:
-            continue
-        for gnum, gwire, gval in _fields(buf, *value):
-            if gwire != 2:
-                continue
-            if gnum == 5:
-                total += _tensor_elements(buf, *gval)
-            elif gnum == 15:
-                for snum, swire, sval in _fields(buf, *gval):
-                    if snum == 1 and swire == 2:
-                        total += _tensor_elements(buf, *sval)
-    return total
 
 
 def count_parameters(path: str | Path) -> tuple[int | None, str]:
@@ -111,7 +50,7 @@ def count_parameters(path: str | Path) -> tuple[int | None, str]:
         except Exception:  # fall through to the wire reader
             pass
     try:
-        return count_parameters_protobuf(path), "protobuf reader"
+        return onnx_wire.count_parameters(path), "protobuf reader"
     except Exception as exc:  # a file onnxruntime can load but we cannot walk: report nothing rather than guess
         return None, f"unreadable ({exc})"
 
@@ -235,6 +174,9 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
                 stats = time_calls(lambda: det.detect(image), runs, warmup)
                 timed.append({"backend": backend, "threads": n_threads, "input": name,
                              "input_hw": list(image.shape[:2]), **stats})
+                shape = first_pass_input(det, image.shape[:2])
+                if backend == "onnxruntime-cpu" and name == PANORAMA_NAME and shape is not None:
+                    timed[-1]["compute_floor"] = compute_floor(model, shape, n_threads, stats["median_ms"])
     load_after = _loadavg()
     if load_before is not None and load_after is not None and max(load_before, load_after) > 1.5 * _cpus():
         notes.append(f"the machine was busy while timing (1-min load average {load_before:.1f} -> {load_after:.1f} on "

@@ -494,9 +494,10 @@ def _target(key: str, name: str, value: float | None, target: float, op: str, n:
             "margin": margin, "n": n, "note": note}
 
 
-def check_targets(report: Mapping[str, Any], latency_median_ms: float | None = None) -> list[dict[str, Any]]:
+def check_targets(report: Mapping[str, Any], latency_median_ms: float | None = None,
+                  latency_note: str = "") -> list[dict[str, Any]]:
     """Pass / fail and margin (value - target for >=, target - value for <=) of each target; ``pass`` is None
-    where the data to decide is missing."""
+    where the data to decide is missing. ``latency_note``: what limits the latency (the compute floor)."""
     m: Matched | None = report.get("_matched")
     out: list[dict[str, Any]] = []
     lb = (report.get("size_buckets") or {}).get(LIGHT)
@@ -542,7 +543,7 @@ def check_targets(report: Mapping[str, Any], latency_median_ms: float | None = N
                 out.append(_target(f"{key}:{s}", f"{s} >= 20 px F1 ({label})", r["f1"], target, ">=", r["gt"], note))
     if latency_median_ms is not None or lb is not None:
         out.append(_target("latency_720x1280", "detector 720x1280 median ms (onnxruntime CPU)", latency_median_ms,
-                           60.0, "<=", None, "" if latency_median_ms is not None else "latency not measured"))
+                           60.0, "<=", None, latency_note if latency_median_ms is not None else "latency not measured"))
     return out
 
 

@@ -10,6 +10,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from tls_assist.benchmark.compute_floor import floor_note
 from tls_assist.detection.stage import StageOptions
 from tls_assist.evaluation import latency as lat
 from tls_assist.evaluation.contact_sheet import write_contact_sheets
@@ -106,7 +107,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
 
     latency: dict[str, Any] = {"rows": [], "notes": []}
     if settings.latency_runs > 0:
-        inputs = {"720x1280": lat.panorama_from(first)}
+        inputs = {lat.PANORAMA_NAME: lat.panorama_from(first)}
         if sizes:
             hw = max(set(map(tuple, sizes)), key=sizes.count)
             if tuple(hw) != lat.PANORAMA_HW:
@@ -115,9 +116,10 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
         latency = lat.measure_latency(model, operating, settings.imgsz, settings.nms_iou, inputs, settings.threads,
                                       settings.latency_runs, settings.latency_warmup,
                                       classifiers=settings.classifiers, rows=settings.rows, options=settings.stage)
-    panorama = [r for r in latency["rows"] if r["backend"] == "onnxruntime-cpu" and r["input"] == "720x1280"]
+    panorama = [r for r in latency["rows"] if r["backend"] == "onnxruntime-cpu" and r["input"] == lat.PANORAMA_NAME]
     pano_ms = panorama[0]["median_ms"] if panorama else None
-    targets = check_targets(report, pano_ms)
+    floor = panorama[0].get("compute_floor") if panorama else None
+    targets = check_targets(report, pano_ms, floor_note(floor) if floor else "")
     return {
         "model": str(model),
         "name": lat.model_size_name(info),

@@ -5,7 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from tls_assist.benchmark.compute_floor import describe
 from tls_assist.detection.enlarge import MAX_ENLARGEMENT, SMALL_PX
+from tls_assist.evaluation.latency import PANORAMA_NAME
 from tls_assist.evaluation.metrics import LIGHT, LIGHT_GE15, SIZE_BUCKETS
 from tls_assist.types import LIGHT_STATES, SIGN_CLASSES
 
@@ -36,7 +38,7 @@ def _lat(model: Mapping[str, Any], inp: str, backend: str = "onnxruntime-cpu") -
 
 def overall_table(results: Mapping[str, Any]) -> str:
     models = results["models"]
-    native = sorted({r["input"] for m in models for r in m["latency"]["rows"] if r["input"] != "720x1280"})
+    native = sorted({r["input"] for m in models for r in m["latency"]["rows"] if r["input"] != PANORAMA_NAME})
     header = ["model", "params (M)", "file (MB)", "imgsz", "P", "R", "F1", "mAP50", "mAP50-95", "lights mAP50",
               "signs mAP50", "light det. R", "state acc.", "ORT CPU 720x1280 ms, median (p95)"]
     header += [f"ORT CPU {n} ms" for n in native]
@@ -49,7 +51,7 @@ def overall_table(results: Mapping[str, Any]) -> str:
         row = [f"{m['name']} (`{m['model']}`)", None if params is None else params / 1e6, m["info"]["file_mb"],
                results["settings"]["imgsz"], a.get("precision"), a.get("recall"), a.get("f1"), a.get("map50"),
                a.get("map50_95"), g.get("lights", {}).get("map50"), g.get("signs", {}).get("map50"),
-               ld.get("recall"), (ld.get("confusion") or {}).get("state_accuracy"), _lat(m, "720x1280")]
+               ld.get("recall"), (ld.get("confusion") or {}).get("state_accuracy"), _lat(m, PANORAMA_NAME)]
         row += [_lat(m, n) for n in native]
         rows.append(row)
     return table(header, rows)
@@ -131,10 +133,13 @@ def targets_table(model: Mapping[str, Any]) -> str:
 
 def latency_table(model: Mapping[str, Any]) -> str:
     rows = [[r["backend"], str(r["threads"] or "auto"), r["input"], f"{r['median_ms']:.1f}", f"{r['p95_ms']:.1f}",
-             r["runs"]]
+             r["runs"], f"{r['compute_floor']['floor_ms']:.1f}" if r.get("compute_floor") else "-"]
             for r in model["latency"]["rows"]]
-    out = table(["backend", "threads", "input", "median ms", "p95 ms", "runs"], rows) if rows else "(not measured)"
-    notes = model["latency"].get("notes") or []
+    out = table(["backend", "threads", "input", "median ms", "p95 ms", "runs", "compute floor ms"], rows) \
+        if rows else "(not measured)"
+    notes = list(model["latency"].get("notes") or [])
+    notes += [f"compute floor ({r['backend']}, threads {r['threads'] or 'auto'}, {r['input']}): "
+              f"{describe(r['compute_floor'])}" for r in model["latency"]["rows"] if r.get("compute_floor")]
     return out + ("".join(f"\n\n* {n}" for n in notes) if notes else "")
 
 
