@@ -3,8 +3,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tls_assist.config import (DEFAULT_CONFIG_FILE, DEFAULT_MODEL, INT8_MODEL, PipelineConfig, default_yaml, load_config,
-                               parameter_table)
+from tls_assist.config import (DEFAULT_CONFIG_FILE, DEFAULT_MODEL, INT8_7BIT_MODEL, INT8_MODEL, PipelineConfig,
+                               default_yaml, load_config, parameter_table)
 from tls_assist.errors import ConfigError
 
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -64,6 +64,8 @@ def test_overrides(overrides, check):
         ("detection: {lamp_look_windows: -1}", "lamp_look_windows must be >= 0"),
         ("detection: {min_imgsz: -640}", "min_imgsz must be >= 0"),
         ("detection: {coarse_factor: -8}", "coarse_factor must be >= 0"),
+        ("detection: {int8: on}", "'detection.int8' must be of type str, got True (YAML reads an unquoted on"),
+        ("detection: {int8: fast}", "must be one of auto, always, never"),
         ("detection: {focus_imgsz: 100}", "focus_imgsz must be 0 (off) or at least 160"),
         ("detection: {focus_imgsz: -640}", "focus_imgsz must be 0 (off) or at least 160"),
         ("detection: {lamp_look_zoom: 0.5}", "lamp_look_zoom must lie in [1, 4]"),
@@ -92,22 +94,26 @@ def test_off_is_a_state_not_a_boolean():
     assert "off" in data["lights"]["priority"]
 
 
-@pytest.mark.parametrize("backend, provider, cpu_flags, model, expected", [
-    ("onnxruntime", "CPUExecutionProvider", {"avx512f", "avx512_vnni"}, "shipped", INT8_MODEL),
-    ("onnxruntime", "CPUExecutionProvider", {"avx2", "amx_int8"}, "shipped", INT8_MODEL),
-    ("onnxruntime", "CPUExecutionProvider", None, "shipped", INT8_MODEL),  # flags unreadable: as before
-    ("onnxruntime", "CPUExecutionProvider", {"avx2", "avx512f"}, "shipped", DEFAULT_MODEL),  # no int8 dot product
-    ("onnxruntime", "CUDAExecutionProvider", {"avx512_vnni"}, "shipped", DEFAULT_MODEL),
-    ("openvino", "CPUExecutionProvider", {"avx512_vnni"}, "shipped", DEFAULT_MODEL),
-    ("onnxruntime", "CPUExecutionProvider", {"avx2"}, "/some/model.onnx", "/some/model.onnx"),
+@pytest.mark.parametrize("backend, provider, int8, cpu_flags, model, expected", [
+    ("onnxruntime", "CPUExecutionProvider", "auto", {"avx512f", "avx512_vnni"}, "shipped", INT8_MODEL),
+    ("onnxruntime", "CPUExecutionProvider", "auto", {"avx2", "amx_int8"}, "shipped", INT8_MODEL),
+    ("onnxruntime", "CPUExecutionProvider", "auto", None, "shipped", INT8_MODEL),  # flags unreadable: as before
+    ("onnxruntime", "CPUExecutionProvider", "auto", {"avx2", "avx512f"}, "shipped", DEFAULT_MODEL),  # no dot product
+    ("onnxruntime", "CPUExecutionProvider", "always", {"avx2"}, "shipped", INT8_7BIT_MODEL),  # sums that cannot saturate
+    ("onnxruntime", "CPUExecutionProvider", "always", {"avx512_vnni"}, "shipped", INT8_MODEL),
+    ("onnxruntime", "CPUExecutionProvider", "never", {"avx512_vnni"}, "shipped", DEFAULT_MODEL),
+    ("onnxruntime", "CUDAExecutionProvider", "always", {"avx512_vnni"}, "shipped", DEFAULT_MODEL),
+    ("openvino", "CPUExecutionProvider", "always", {"avx512_vnni"}, "shipped", DEFAULT_MODEL),
+    ("onnxruntime", "CPUExecutionProvider", "always", {"avx2"}, "/some/model.onnx", "/some/model.onnx"),
 ])
-def test_shipped_model_resolves_to_the_build_for_the_backend_and_cpu(monkeypatch, backend, provider, cpu_flags,
+def test_shipped_model_resolves_to_the_build_for_the_backend_and_cpu(monkeypatch, backend, provider, int8, cpu_flags,
                                                                       model, expected):
     from tls_assist.detection import cpu_features
 
     monkeypatch.setattr(cpu_features, "cpu_flags", lambda: None if cpu_flags is None else frozenset(cpu_flags))
-    config = load_config(None, {"detection.backend": backend, "detection.provider": provider})
+    config = load_config(None, {"detection.backend": backend, "detection.provider": provider, "detection.int8": int8})
     assert config.detection.model_file(model) == str(expected)
+    assert Path(expected).is_file() or model != "shipped"
 
 
 def test_null_model_means_the_shipped_one(tmp_path):

@@ -17,9 +17,11 @@ import yaml
 from tls_assist.errors import ConfigError
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-#: The shipped fused model: float (OpenVINO, GPUs) and its static int8 build (onnxruntime on the CPU).
+#: The shipped fused model: float (OpenVINO, GPUs) and its static int8 builds (onnxruntime on the CPU): full-range
+#: weights for CPUs with int8 dot products, 7-bit weights for the others (``tls_assist/training/quantize.py``).
 DEFAULT_MODEL = PACKAGE_DIR / "models" / "tls_detector.onnx"
 INT8_MODEL = PACKAGE_DIR / "models" / "tls_detector_int8.onnx"
+INT8_7BIT_MODEL = PACKAGE_DIR / "models" / "tls_detector_int8_7bit.onnx"
 SIGN_CLASSIFIER = PACKAGE_DIR / "models" / "sign_classifier.onnx"
 LIGHT_CLASSIFIER = PACKAGE_DIR / "models" / "light_classifier.onnx"
 SHIPPED_CLASSIFIERS = {"signs": SIGN_CLASSIFIER, "lights": LIGHT_CLASSIFIER}
@@ -94,8 +96,7 @@ class PreprocessingConfig:
 @dataclass
 class DetectionConfig:
     light_model: str = param(
-        SHIPPED, "ONNX model for traffic lights; shipped = the fused model, int8 on onnxruntime's CPU provider "
-        "where the CPU has int8 dot-product instructions (VNNI, AMX), float otherwise"
+        SHIPPED, "ONNX model for traffic lights; shipped = the fused model in the build detection.int8 picks"
     )
     sign_model: str = param(
         SHIPPED, "ONNX model for traffic signs; when it is the light model's file it runs once for both"
@@ -116,6 +117,12 @@ class DetectionConfig:
     )
     precision: str = param(
         "default", "OpenVINO inference precision (default = bf16 on CPUs with AMX, else f32)", ("default", "f32", "bf16")
+    )
+    int8: str = param(
+        "auto", "which build of the shipped model onnxruntime runs on the CPU: auto = int8 where the CPU has int8 "
+        "dot-product instructions (VNNI, AMX), float elsewhere; always = int8 on every CPU (elsewhere the 7-bit "
+        "build: about 1.3x faster than float there, one light false alarm more on the held-out town); never = float",
+        ("auto", "always", "never")
     )
     threads: int = param(0, "CPU threads of the inference session; 0 lets the backend choose")
     imgsz: int = param(1280, "longest side of the detector input in pixels (letterboxed, stride 32)")
@@ -159,18 +166,21 @@ class DetectionConfig:
     )
 
     def model_file(self, model: str) -> str:
-        """The file a ``light_model`` / ``sign_model`` value names: ``shipped`` becomes the int8 build for
-        onnxruntime on a CPU with int8 dot-product instructions (about 1.5x faster there, same accuracy) and the
-        float build otherwise (on CPUs without them int8 is no faster and loses small lights, see
-        ``detection/cpu_features.py``; OpenVINO runs float in bf16 on AMX CPUs, faster than its int8 path; GPUs
-        want float)."""
+        """The file a ``light_model`` / ``sign_model`` value names: ``shipped`` becomes, for onnxruntime on the
+        CPU, the int8 build on a CPU with int8 dot-product instructions (about 1.5x faster there, float's accuracy)
+        and the float build on the others, where int8 costs a light false alarm on the held-out town
+        (``detection.int8`` auto; ``always``: the 7-bit int8 build there, whose sums cannot saturate their int16
+        kernels, see ``detection/cpu_features.py``; ``never``: float). OpenVINO runs float (bf16 on AMX CPUs,
+        faster than its int8 path) and so do GPUs."""
         if model != SHIPPED:
             return model
+        if self.backend != "onnxruntime" or self.provider != "CPUExecutionProvider" or self.int8 == "never":
+            return str(DEFAULT_MODEL)
         from tls_assist.detection.cpu_features import has_int8_dot_product  # here: detection/ pulls in OpenCV
 
-        int8 = (self.backend == "onnxruntime" and self.provider == "CPUExecutionProvider"
-                and has_int8_dot_product())
-        return str(INT8_MODEL if int8 else DEFAULT_MODEL)
+        if has_int8_dot_product():
+            return str(INT8_MODEL)
+        return str(INT8_7BIT_MODEL if self.int8 == "always" else DEFAULT_MODEL)
 
     def classifier_file(self, family: str, value: str | None = None) -> str | None:
         """The crop classifier file of ``family`` (signs / lights) that ``value`` names (default: the configured
@@ -326,7 +336,10 @@ def _coerce(name: str, value: Any, hint: Any, choices: tuple | None) -> Any:
         else:  # pragma: no cover - every declared hint is handled above
             out = value
     except (TypeError, ValueError):
-        raise ConfigError(f"config key {name!r} must be of type {hint.__name__}, got {value!r}") from None
+        # YAML 1.1 reads an unquoted yes / no / on / off as a boolean
+        quote = " (YAML reads an unquoted on / off / yes / no as true or false: quote the word)" \
+            if hint is str and isinstance(value, bool) else ""
+        raise ConfigError(f"config key {name!r} must be of type {hint.__name__}, got {value!r}{quote}") from None
     if choices and out not in choices:
         raise ConfigError(f"config key {name!r} must be one of {', '.join(map(str, choices))}, got {out!r}")
     return out

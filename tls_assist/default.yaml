@@ -48,7 +48,7 @@ preprocessing:
       # image height in pixels the camera delivers
       height: 300
 detection:
-  # ONNX model for traffic lights; shipped = the fused model, int8 on onnxruntime's CPU provider where the CPU has int8 dot-product instructions (VNNI, AMX), float otherwise; a relative path is read from the current directory
+  # ONNX model for traffic lights; shipped = the fused model in the build detection.int8 picks; a relative path is read from the current directory
   light_model: shipped
   # ONNX model for traffic signs; when it is the light model's file it runs once for both; a relative path is read from the current directory
   sign_model: shipped
@@ -62,6 +62,8 @@ detection:
   provider: CPUExecutionProvider
   # OpenVINO inference precision (default = bf16 on CPUs with AMX, else f32) (default | f32 | bf16)
   precision: default
+  # which build of the shipped model onnxruntime runs on the CPU: auto = int8 where the CPU has int8 dot-product instructions (VNNI, AMX), float elsewhere; always = int8 on every CPU (elsewhere the 7-bit build: about 1.3x faster than float there, one light false alarm more on the held-out town); never = float (auto | always | never)
+  int8: auto
   # CPU threads of the inference session; 0 lets the backend choose
   threads: 0
   # longest side of the detector input in pixels (letterboxed, stride 32)

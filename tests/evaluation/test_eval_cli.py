@@ -104,7 +104,7 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     assert floor["input_shape"] == [1, 3, 384, 640] and floor["floor_ms"] > 0  # --imgsz 640, every row
     assert not any("compute_floor" in r for r in m["latency"]["rows"] if r is not pano)
     (latency_target,) = [t for t in m["targets"] if t["key"] == "latency_720x1280"]
-    assert latency_target["note"].startswith(f"compute floor {floor['floor_ms']:.1f} ms here (")
+    assert latency_target["note"].startswith(f"compute floor of the first pass {floor['floor_ms']:.1f} ms here (")
     assert "| compute floor ms |" in text and "* compute floor (onnxruntime-cpu, threads auto, 720x1280): " in text
     sheets = m["contact_sheets"]["sheets"]
     assert sheets["signs_misses"]["count"] == 1  # the fake yield sign, nothing else
@@ -196,3 +196,25 @@ def test_usage_errors_exit_2(tmp_path, capsys, args, message):
 def test_help_exits_0(capsys):
     assert main(["--help"]) == 0
     assert "--latency-runs" in capsys.readouterr().out
+
+
+@needs_model
+def test_int8_as_a_cpu_with_int8_dot_products_computes_it(labelled, capsys):
+    from tls_assist.config import INT8_7BIT_MODEL
+    from tls_assist.evaluation.tables import render
+
+    data, _, _ = labelled
+    runs = {}
+    for flags in ([], ["--no-graph-optimisation"]):
+        rc = main(["--data", str(data), "--model", str(INT8_7BIT_MODEL), "--imgsz", "640", "--json", "-", "--no-progress",
+                   "--latency-runs", "2", "--latency-warmup", "0", *flags])
+        assert rc == 0
+        runs[bool(flags)] = json.loads(capsys.readouterr().out)
+    plain, unfused = runs[False], runs[True]
+    assert plain["settings"]["optimise_graph"] is True and unfused["settings"]["optimise_graph"] is False
+    assert plain["models"][0]["latency"]["rows"] and not unfused["models"][0]["latency"]["rows"]  # unfused: slow
+    # the 7-bit build's sums cannot saturate the fused kernels of any CPU: both runs find the same lights and signs
+    assert plain["models"][0]["metrics"]["groups"]["all"]["tp"] == unfused["models"][0]["metrics"]["groups"]["all"]["tp"]
+    assert "* onnxruntime's graph optimisations off: an int8 model computes as on a CPU with int8 dot products" \
+        in render(unfused)
+    assert "graph optimisations off" not in render(plain)

@@ -9,7 +9,7 @@ from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 import onnxruntime as ort  # noqa: E402
 
 from tls_assist.cli.main import main as cli  # noqa: E402
-from tls_assist.config import DEFAULT_MODEL, INT8_MODEL  # noqa: E402
+from tls_assist.config import DEFAULT_MODEL, INT8_7BIT_MODEL, INT8_MODEL  # noqa: E402
 from tls_assist.detection import OnnxDetector  # noqa: E402
 from tls_assist.training.quantize import (calibration_frames, float_nodes, quantize_int8,  # noqa: E402
                                           rewrite_dfl_softmax)
@@ -68,7 +68,15 @@ def test_calibration_frames_leave_out_the_held_out_town(tmp_path):
     assert [p.name for p in calibration_frames(tmp_path, ["Town02"], 10)] == ["Town01_1.jpg", "Town03_1.png"]
 
 
-def test_quantize_a_small_convnet_keeps_its_outputs(tmp_path, example_frames):
+def _largest_int8_weight(model) -> int:
+    weights = [numpy_helper.to_array(t) for t in model.graph.initializer
+               if t.data_type == TensorProto.INT8 and len(t.dims) == 4]
+    assert weights
+    return int(max(np.abs(w.astype(np.int32)).max() for w in weights))
+
+
+@pytest.mark.parametrize("reduce_range, largest", [(True, 64), (False, 127)])
+def test_quantize_a_small_convnet_keeps_its_outputs(tmp_path, example_frames, reduce_range, largest):
     rng = np.random.default_rng(1)
     w1 = numpy_helper.from_array((rng.normal(size=(8, 3, 3, 3)) * 0.3).astype(np.float32), "w1")
     w2 = numpy_helper.from_array((rng.normal(size=(4, 8, 1, 1)) * 0.3).astype(np.float32), "w2")
@@ -82,9 +90,11 @@ def test_quantize_a_small_convnet_keeps_its_outputs(tmp_path, example_frames):
     model.metadata_props.add(key="names", value="{0: 'red'}")
     src, out = tmp_path / "tiny.onnx", tmp_path / "tiny_int8.onnx"
     onnx.save(model, str(src))
-    info = quantize_int8(src, out, example_frames[:4], imgsz=320, panorama_hw=(180, 320))
+    info = quantize_int8(src, out, example_frames[:4], imgsz=320, panorama_hw=(180, 320), reduce_range=reduce_range)
     quantized = onnx.load(str(out))
     assert "QuantizeLinear" in {n.op_type for n in quantized.graph.node}
+    # per channel, the largest weight takes the top of the range: 7 bits (no int16 pair sum can saturate) or 8
+    assert _largest_int8_weight(quantized) == largest and ("7-bit" in info["weights"]) == reduce_range
     assert {p.key: p.value for p in quantized.metadata_props}["names"] == "{0: 'red'}"
     assert info["calibration_frames"] == 4
     image = cv2.resize(cv2.imread(str(example_frames[0])), (320, 192)).transpose(2, 0, 1)[None].astype(np.float32) / 255
@@ -92,7 +102,7 @@ def test_quantize_a_small_convnet_keeps_its_outputs(tmp_path, example_frames):
     assert np.abs(q - ref).mean() < 0.05 * np.abs(ref).mean()
 
 
-@pytest.mark.parametrize("path", [DEFAULT_MODEL, INT8_MODEL])
+@pytest.mark.parametrize("path", [DEFAULT_MODEL, INT8_MODEL, INT8_7BIT_MODEL])
 def test_shipped_builds_have_the_fast_dfl(path):
     model = onnx.load(str(path))
     axes = [a.i for n in model.graph.node if n.op_type == "Softmax" and "dfl" in n.name for a in n.attribute
@@ -101,9 +111,17 @@ def test_shipped_builds_have_the_fast_dfl(path):
     assert path.stat().st_size < 20 * 1024 * 1024
 
 
-def test_shipped_int8_build_finds_what_the_float_build_finds(example_frames):
+@pytest.mark.parametrize("path, largest", [(INT8_MODEL, 127), (INT8_7BIT_MODEL, 64)])
+def test_shipped_int8_builds_weight_ranges(path, largest):
+    # the 7-bit build's uint8 x int8 products summed in pairs into int16 (CPUs without VNNI) cannot saturate:
+    # 2 x 255 x 64 = 32640 < 32767
+    assert _largest_int8_weight(onnx.load(str(path))) == largest
+
+
+@pytest.mark.parametrize("build", [INT8_MODEL, INT8_7BIT_MODEL])
+def test_shipped_int8_build_finds_what_the_float_build_finds(example_frames, build):
     thresholds = {c: 0.25 for c in ALL_CLASSES}
-    fp32, int8 = (OnnxDetector(p, thresholds, imgsz=640) for p in (DEFAULT_MODEL, INT8_MODEL))
+    fp32, int8 = (OnnxDetector(p, thresholds, imgsz=640) for p in (DEFAULT_MODEL, build))
     matched = total = 0
     for path in example_frames:
         image = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)

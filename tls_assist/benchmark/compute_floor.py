@@ -171,11 +171,11 @@ def describe(floor: dict[str, Any]) -> str:
 
 
 def floor_note(floor: dict[str, Any]) -> str:
-    """The short form, for a target's note: 'compute floor 69.5 ms here (5.79 GMAC at 576x1280, float32 at 83.3
-    GMAC/s)'."""
+    """The short form, for a target's note: 'compute floor of the first pass 69.5 ms here (5.79 GMAC at
+    576x1280, float32 at 83.3 GMAC/s)'."""
     h, w = floor["input_shape"][-2:]
-    return (f"compute floor {floor['floor_ms']:.1f} ms here ({floor['gmacs']:.2f} GMAC at {h}x{w}, "
-            f"{floor['precision']} at {floor['rate_gmacs_per_s']:.1f} GMAC/s)")
+    return (f"compute floor of the first pass {floor['floor_ms']:.1f} ms here ({floor['gmacs']:.2f} GMAC at "
+            f"{h}x{w}, {floor['precision']} at {floor['rate_gmacs_per_s']:.1f} GMAC/s)")
 
 
 __all__ = ["RATE_SHAPES", "conv_model", "macs_of", "network_macs", "conv_rate", "compute_floor", "describe",

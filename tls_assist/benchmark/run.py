@@ -35,7 +35,7 @@ from tls_assist.benchmark import machine as machine_info
 from tls_assist.benchmark import paper_models
 from tls_assist.benchmark.frames import SOURCE_FOV_DEG, ThreeView, coverage, example_frames, load_three_views
 from tls_assist.benchmark.stats import summary
-from tls_assist.config import DEFAULT_MODEL, INT8_MODEL, SHIPPED, PipelineConfig, load_config
+from tls_assist.config import DEFAULT_MODEL, SHIPPED, PipelineConfig, load_config
 from tls_assist.detection import (FocusDetector, LampLookDetector, OnnxDetector, TwoStageDetector, first_pass_input,
                                   layer)
 from tls_assist.benchmark.compute_floor import compute_floor
@@ -341,7 +341,7 @@ def _float_baseline(options: BenchOptions, base: PipelineConfig, ours: dict[str,
                     frames: int, warmup: int, log: Log, provider: str) -> dict[str, Any] | None:
     """When ours ran the shipped int8 build, the same pipeline with the float build: what quantization buys."""
     det = base.detection
-    if SHIPPED not in (det.light_model, det.sign_model) or det.model_file(SHIPPED) != str(INT8_MODEL):
+    if SHIPPED not in (det.light_model, det.sign_model) or det.model_file(SHIPPED) == str(DEFAULT_MODEL):
         return None
     float_overrides = {f"detection.{key}": str(DEFAULT_MODEL) for key in ("light_model", "sign_model")
                        if getattr(det, key) == SHIPPED}

@@ -1,10 +1,13 @@
-"""What the CPU can do, from the kernel's flag list: the shipped detector's int8 build pays off only where the
-CPU has an int8 dot-product instruction.
+"""What the CPU can do, from the kernel's flag list: the shipped detector's int8 build keeps float's accuracy only
+where the CPU has an int8 dot-product instruction.
 
 Without one (AVX2 / AVX-512 CPUs before Cascade Lake, for instance) onnxruntime multiplies uint8 x int8 with
-``vpmaddubsw``, whose int16 sums can saturate: measured on a 2-core Skylake-class Xeon (AVX-512F, no VNNI), the int8
-build ran slower than the float one (``tls-assist bench`` end to end: 231 vs 181 ms) and lost small lights
-(half-size Town02 frames, lights >= 15 px recall 0.758 vs 0.813).
+``vpmaddubsw``, whose int16 pair sums saturate with full-range weights: on a 2-core Skylake-class Xeon (AVX-512F,
+no VNNI) the int8 build ran slower than the float one (``tls-assist bench`` end to end: 231 vs 181 ms) and lost
+small lights (half-size Town02 frames, lights >= 15 px recall 0.758 vs 0.813); on a 2-core AMD EPYC (Zen 3, AVX2)
+it ran faster (detection stage 80-91 against 104-127 ms) but lost accuracy (held-out town, all classes F1 0.930
+against 0.940), which the same build computed unfused, as a VNNI CPU computes it, does not (0.941). The 7-bit
+build (``detection.int8: always``) cannot saturate: 0.938 there.
 """
 
 from __future__ import annotations

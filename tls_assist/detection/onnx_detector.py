@@ -29,15 +29,20 @@ def read_class_names(metadata: Mapping[str, str], path: Path) -> list[str]:
     return [str(n) for n in names]
 
 
-def open_session(path: Path, threads: int, providers: list[str], what: str):
+def open_session(path: Path, threads: int, providers: list[str], what: str, optimise_graph: bool = True):
     """An onnxruntime session, quiet, with ``threads`` intra-op threads (0 = its choice); a file onnxruntime
-    cannot read is a ModelError naming ``what`` it was meant to be."""
+    cannot read is a ModelError naming ``what`` it was meant to be. Without ``optimise_graph`` the graph runs as
+    written: a QDQ (int8) model as dequantise -> float operator -> quantise, the integer arithmetic of a CPU with
+    int8 dot products up to rounding, whatever this CPU has (the fused kernels of CPUs without them sum in int16,
+    see ``tls_assist/training/quantize.py``)."""
     import onnxruntime as ort
 
     options = ort.SessionOptions()
     options.log_severity_level = 3
     if threads > 0:
         options.intra_op_num_threads = threads
+    if not optimise_graph:
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
     try:
         return ort.InferenceSession(str(path), options, providers=providers)
     except Exception as exc:  # onnxruntime raises its own exception types for corrupt files
@@ -56,8 +61,10 @@ class OnnxDetector:
 
     def __init__(self, model_path: str | Path, thresholds: Mapping[str, float], imgsz: int = 1280,
                  nms_iou: float = 0.5, threads: int = 0, backend: str = "onnxruntime",
-                 precision: str = "default", provider: str = "CPUExecutionProvider", rows: float = 1.0) -> None:
-        """``rows``: the top fraction of each frame the network sees (``detection.rows``)."""
+                 precision: str = "default", provider: str = "CPUExecutionProvider", rows: float = 1.0,
+                 optimise_graph: bool = True) -> None:
+        """``rows``: the top fraction of each frame the network sees (``detection.rows``); ``optimise_graph``:
+        onnxruntime's graph optimisations (off only to measure, see :func:`open_session`)."""
         import onnxruntime as ort
 
         self.path = Path(model_path)
@@ -69,7 +76,7 @@ class OnnxDetector:
             raise ModelError(f"onnxruntime provider {provider!r} is not available here; available: "
                              f"{', '.join(available)} (detection.provider)")
         providers = [provider] if provider == "CPUExecutionProvider" else [provider, "CPUExecutionProvider"]
-        self.session = open_session(self.path, threads, providers, "model file")
+        self.session = open_session(self.path, threads, providers, "model file", optimise_graph)
         model_input = self.session.get_inputs()[0]
         if len(model_input.shape) != 4:
             raise ModelError(f"model {self.path} takes input of shape {model_input.shape}; expected N x 3 x H x W")

@@ -71,6 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write contact sheets of each model's misses and false alarms (lights, signs) here")
     p.add_argument("--check-targets", action="store_true",
                    help="exit 1 when a target of the first model fails (CI)")
+    p.add_argument("--no-graph-optimisation", action="store_true",
+                   help="run the model with onnxruntime's graph optimisations off: an int8 (QDQ) model then computes "
+                        "as a CPU with int8 dot products (VNNI, AMX) does, up to rounding, whatever this CPU has; "
+                        "slower, so no latency is measured")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     return p
 
@@ -151,13 +155,14 @@ def run(args: argparse.Namespace) -> int:
         min_conf=args.min_conf,
         max_det=args.max_det,
         ap_method=args.ap_method,
-        latency_runs=args.latency_runs,
+        latency_runs=0 if args.no_graph_optimisation else args.latency_runs,
         latency_warmup=args.latency_warmup,
         limit=args.limit,
         progress=not args.no_progress,
         contact_sheets=args.contact_sheets,
         rows=det.rows,
         dark_below=config.preprocessing.dark_below,
+        optimise_graph=not args.no_graph_optimisation,
         classifiers=[c for c in (_classifier(args.sign_classifier, det, "signs"),
                                  _classifier(args.light_classifier, det, "lights")) if c],
     )

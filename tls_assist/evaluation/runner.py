@@ -41,6 +41,7 @@ class EvalSettings:
     rows: float = 1.0  # top fraction of each frame the detector sees (detection.rows)
     stage: StageOptions = StageOptions()  # the layers around the detector session (all off by default)
     dark_below: float = 0.0  # underexposed frames brightened as preprocessing does (preprocessing.dark_below; 0 = off)
+    optimise_graph: bool = True  # onnxruntime's graph optimisations (off: int8 as a CPU with int8 dot products does it)
 
     def to_json(self) -> dict[str, Any]:
         return {"thresholds": self.thresholds, "imgsz": self.imgsz, **self.stage.to_json(), "nms_iou": self.nms_iou,
@@ -48,7 +49,7 @@ class EvalSettings:
                 "ap_method": self.ap_method, "latency_runs": self.latency_runs,
                 "latency_warmup": self.latency_warmup, "limit": self.limit,
                 "contact_sheets": self.contact_sheets, "classifiers": self.classifiers,
-                "rows": self.rows, "dark_below": self.dark_below}
+                "rows": self.rows, "dark_below": self.dark_below, "optimise_graph": self.optimise_graph}
 
 
 def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: int = MAX_DET,
@@ -88,7 +89,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
     # one low-confidence run gives AP and (filtered at the operating thresholds) P/R/F1, see metrics
     low = {c: min(settings.min_conf, float(settings.thresholds.get(c, 0.25))) for c in ALL_CLASSES}
     session = OnnxDetector(model, low, imgsz=settings.imgsz, nms_iou=settings.nms_iou, threads=settings.threads[0],
-                           rows=settings.rows)
+                           rows=settings.rows, optimise_graph=settings.optimise_graph)
     classes = list(session.model_classes)
     operating = {c: float(settings.thresholds.get(c, 0.25)) for c in classes}
     classifiers = [CropClassifier(c) for c in settings.classifiers]

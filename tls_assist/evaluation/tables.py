@@ -165,6 +165,9 @@ def render(results: Mapping[str, Any]) -> str:
                                           if s.get("lamp_look_windows") else "off"),
         "* underexposed frames: " + (f"brightened when their 99th-percentile luminance is under {s['dark_below']:g}, "
                                      "as the pipeline's preprocessing does" if s.get("dark_below") else "seen as they are"),
+        *([] if s.get("optimise_graph", True) else [
+            "* onnxruntime's graph optimisations off: an int8 model computes as on a CPU with int8 dot products "
+            "(VNNI, AMX), up to rounding; latency not measured"]),
         "### Models (Table I)",
         overall_table(results),
     ]

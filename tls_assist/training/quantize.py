@@ -13,9 +13,17 @@ Usage (needs ``onnx``, in the ``dev`` and ``train`` extras)::
    quantizer, calibrated on CARLA frames of the *training* towns at the panorama's scale. The Detect head's box
    decoding (anchors, DFL, sigmoid, concatenation) and each branch's last convolution stay in float: they are
    cheap and carry the box coordinates and scores, where 8 bits cost accuracy.
+3. **7-bit weights for CPUs without int8 dot products** (``--reduce-range``, onnxruntime's ``reduce_range``):
+   there the uint8 x int8 kernels add products in pairs into int16 (``vpmaddubsw``), and a pair of 255 x 127
+   saturates; with weights within -64..64 no sum can, so the build computes there what it computes on a CPU
+   with VNNI. On the held-out town on an AVX2 CPU without VNNI: all classes F1 0.930 with full-range weights,
+   0.938 with 7-bit ones, 0.940 in float; on a CPU with VNNI (computed with the graph unfused, ``tls-assist eval
+   --no-graph-optimisation``) the full-range build gives 0.941.
 
-The result is written next to the float model as ``<stem>_int8.onnx``; the pipeline picks it for onnxruntime on
-a CPU with an int8 dot-product instruction (``detection.light_model: shipped``, ``detection/cpu_features.py``).
+The result is written next to the float model as ``<stem>_int8.onnx`` (``<stem>_int8_7bit.onnx`` with
+``--reduce-range``); the pipeline picks the first for onnxruntime on a CPU with an int8 dot-product instruction,
+the second where there is none and ``detection.int8`` is ``always`` (``detection.light_model: shipped``,
+``detection/cpu_features.py``).
 """
 
 from __future__ import annotations
@@ -135,8 +143,9 @@ def _letterboxed(frames: Sequence[Path], imgsz: int, panorama_hw: tuple[int, int
 
 
 def quantize_int8(float_model: Path, out: Path, frames: Sequence[Path], imgsz: int = 1280,
-                  panorama_hw: tuple[int, int] = (720, 1280)) -> dict:
-    """Write the static int8 model of ``float_model`` to ``out``; returns what was done (for recipe.json)."""
+                  panorama_hw: tuple[int, int] = (720, 1280), reduce_range: bool = False) -> dict:
+    """Write the static int8 model of ``float_model`` to ``out``; returns what was done (for recipe.json).
+    ``reduce_range``: weights in the 7-bit range (see the module docstring)."""
     onnx = _onnx()
     from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
                                           quantize_static)
@@ -159,10 +168,12 @@ def quantize_int8(float_model: Path, out: Path, frames: Sequence[Path], imgsz: i
         out.parent.mkdir(parents=True, exist_ok=True)
         quantize_static(str(prepared), str(out), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
                         weight_type=QuantType.QInt8, activation_type=QuantType.QUInt8,
-                        calibrate_method=CalibrationMethod.MinMax, nodes_to_exclude=keep_float)
+                        calibrate_method=CalibrationMethod.MinMax, nodes_to_exclude=keep_float,
+                        reduce_range=reduce_range)
     _copy_metadata(float_model, out)
     return {"path": str(out), "size_mb": round(out.stat().st_size / 1e6, 2), "format": "QDQ",
-            "weights": "int8 per-channel", "activations": "uint8", "calibration": "MinMax",
+            "weights": "int8 per-channel" + (", 7-bit range" if reduce_range else ""), "activations": "uint8",
+            "calibration": "MinMax",
             "calibration_frames": len(frames), "calibration_input": f"{panorama_hw[0]}x{panorama_hw[1]} -> imgsz {imgsz}",
             "float_nodes": len(keep_float), "seconds": round(time.time() - t0, 1)}
 
@@ -177,11 +188,12 @@ def _copy_metadata(src: Path, dst: Path) -> None:
     onnx.save(target, str(dst))
 
 
-def int8_path(float_model: Path) -> Path:
-    return float_model.with_name(f"{float_model.stem}_int8.onnx")
+def int8_path(float_model: Path, reduce_range: bool = False) -> Path:
+    return float_model.with_name(f"{float_model.stem}_int8{'_7bit' if reduce_range else ''}.onnx")
 
 
-def optimize(float_model: Path, frames: Sequence[Path], imgsz: int = 1280, out: Path | None = None) -> dict:
+def optimize(float_model: Path, frames: Sequence[Path], imgsz: int = 1280, out: Path | None = None,
+             reduce_range: bool = False) -> dict:
     """Rewrite the DFL of ``float_model`` in place and write its int8 twin; returns a summary."""
     onnx = _onnx()
     model = onnx.load(str(float_model))
@@ -189,7 +201,8 @@ def optimize(float_model: Path, frames: Sequence[Path], imgsz: int = 1280, out: 
     if rewritten:
         onnx.save(model, str(float_model))
     summary = {"dfl_softmax_last_axis": True, "rewritten_now": rewritten}
-    summary["int8"] = quantize_int8(float_model, out or int8_path(float_model), frames, imgsz)
+    summary["int8"] = quantize_int8(float_model, out or int8_path(float_model, reduce_range), frames, imgsz,
+                                    reduce_range=reduce_range)
     return summary
 
 
@@ -205,6 +218,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="file-name parts to leave out of calibration (default: the held-out towns)")
     ap.add_argument("--frames", type=int, default=75, help="calibration frames")
     ap.add_argument("--imgsz", type=int, default=1280, help="detector input size the model will run at")
+    ap.add_argument("--reduce-range", action="store_true",
+                    help="7-bit weights, for CPUs without int8 dot products (whose int16 sums they cannot saturate); "
+                         "default out: <model stem>_int8_7bit.onnx")
     ap.add_argument("--json", type=Path, default=None, help="also write the summary here")
     ap.set_defaults(default_calib=lambda: Path(default_data_root()) / "carla_od" / "images")
     return ap
@@ -218,7 +234,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not calib.is_dir():
         raise ModelError(f"calibration folder {calib} not found; pass --calib DIR (CARLA frames)")
     frames = calibration_frames(calib, a.exclude, a.frames)
-    summary = optimize(a.model, frames, a.imgsz, a.out)
+    summary = optimize(a.model, frames, a.imgsz, a.out, reduce_range=a.reduce_range)
     text = json.dumps(summary, indent=2)
     print(text)
     if a.json:

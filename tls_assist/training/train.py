@@ -498,11 +498,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "wall_seconds_this_invocation": round(train_s)}
     # the CPU build the pipeline runs by default: last-axis DFL (in place) and its static int8 twin
     from tls_assist.training.dataset import VAL_TOWNS, default_data_root
-    from tls_assist.training.quantize import calibration_frames, optimize
+    from tls_assist.training.quantize import calibration_frames, int8_path, optimize, quantize_int8
 
-    calib = Path(a.data_root or default_data_root()) / "carla_od" / "images"
-    extra["cpu_build"] = optimize(onnx_path, calibration_frames(calib, VAL_TOWNS, 75), imgsz=1280)
-    print(f"wrote {extra['cpu_build']['int8']['path']}", flush=True)
+    calib = calibration_frames(Path(a.data_root or default_data_root()) / "carla_od" / "images", VAL_TOWNS, 75)
+    extra["cpu_build"] = optimize(onnx_path, calib, imgsz=1280)
+    # and the 7-bit build for CPUs without int8 dot products (detection.int8: always)
+    extra["cpu_build"]["int8_7bit"] = quantize_int8(onnx_path, int8_path(onnx_path, True), calib, 1280,
+                                                    reduce_range=True)
+    print(f"wrote {extra['cpu_build']['int8']['path']} and {extra['cpu_build']['int8_7bit']['path']}", flush=True)
     results_csv = run_dir / "train" / "results.csv"
     if results_csv.exists():
         lines = results_csv.read_text().strip().splitlines()
