@@ -136,6 +136,10 @@ def test_cli_tiny_run_with_the_shipped_model_writes_json(tmp_path, capsys):
     assert floor["input_shape"] == [1, 3, 160, 320] and floor["precision"] in ("float32", "int8")
     assert floor["measured_ms"] == round(data["ours"]["detector_breakdown"][0]["inference_ms"]["p50"], 1)
     assert "Compute floor (lights+signs): the network's" in table
+    # the shipped model's other build, whichever this CPU runs by default
+    quant = data["quantization"]
+    assert quant["int8_model"] in ("tls_detector_int8.onnx", "tls_detector_int8_7bit.onnx") and quant["speedup"] > 0
+    assert f"The int8 build (`{quant['int8_model']}`) against the float build (same run; ours ran " in table
     assert data["command"].startswith("tls-assist bench --frames 2")
 
 
@@ -169,3 +173,40 @@ def test_cli_json_on_stdout_with_a_stand_in_model(tmp_path, monkeypatch, capsys)
     assert "paper_ms_p50" in data and "ratio" in data and data["paper"] is None
     assert "# tls-assist bench" in captured.err and "| preprocess" in captured.err
     assert "--paper-models DIR" in captured.err  # the table says how to get the paper row
+
+
+def _fake_phase_result(ms):
+    return {"stages_ms": {"detection": {"p50": ms - 5}}, "detectors": [{"input_shape": [1, 3, 576, 1280]}],
+            "pipeline_ms": {"p50": ms, "p95": ms + 10}, "fps": 1000 / ms, "frames": 2, "peak_rss_mb": 300.0,
+            "detections_per_frame": 1.0, "cpu": {"other_cpu_share": 0.0}}
+
+
+@pytest.mark.parametrize("flags, int8, backend, other, shipped, int8_model", [
+    ({"avx2"}, "auto", "onnxruntime", "always", "float", "tls_detector_int8_7bit.onnx"),  # what int8 would buy
+    ({"avx512_vnni"}, "auto", "onnxruntime", "never", "int8", "tls_detector_int8.onnx"),  # what int8 buys
+    ({"avx2"}, "always", "onnxruntime", "never", "int8", "tls_detector_int8_7bit.onnx"),
+    ({"avx2"}, "never", "onnxruntime", None, None, None),  # int8 turned off: nothing to compare
+    ({"avx512_vnni"}, "auto", "openvino", None, None, None),  # OpenVINO runs float
+])
+def test_the_benchmark_compares_the_other_build_of_the_shipped_model(monkeypatch, tmp_path, flags, int8, backend,
+                                                                    other, shipped, int8_model):
+    from tls_assist.benchmark import run as run_module
+    from tls_assist.detection import cpu_features
+
+    monkeypatch.setattr(cpu_features, "cpu_flags", lambda: frozenset(flags))
+    asked = []
+
+    def phase(label, config, *args, **kwargs):
+        asked.append(config.detection.int8)
+        return _fake_phase_result(80.0 if config.detection.int8 == "always" else 100.0)
+
+    monkeypatch.setattr(run_module, "_phase", phase)
+    options = _tiny(tmp_path, overrides={"detection.int8": int8, "detection.backend": backend})
+    base = make_config(options)
+    ours = _fake_phase_result(100.0 if shipped == "float" else 80.0)
+    q = run_module._other_build(options, base, ours, [], 2, 1, lambda _: None, "CPUExecutionProvider")
+    if other is None:
+        assert q is None and asked == []
+        return
+    assert asked == [other] and q["shipped"] == shipped and q["int8_model"] == int8_model
+    assert q["speedup"] == 1.25 and q["int8"]["pipeline_ms_p50"] == 80.0 and q["float"]["pipeline_ms_p50"] == 100.0

@@ -337,18 +337,28 @@ def _phase(label: str, config: PipelineConfig, views: Sequence[ThreeView], frame
     return _pub(result)
 
 
-def _float_baseline(options: BenchOptions, base: PipelineConfig, ours: dict[str, Any], views: Sequence[ThreeView],
-                    frames: int, warmup: int, log: Log, provider: str) -> dict[str, Any] | None:
-    """When ours ran the shipped int8 build, the same pipeline with the float build: what quantization buys."""
+def _other_build(options: BenchOptions, base: PipelineConfig, ours: dict[str, Any], views: Sequence[ThreeView],
+                 frames: int, warmup: int, log: Log, provider: str) -> dict[str, Any] | None:
+    """What quantization buys here: when ours ran an int8 build of the shipped model, the same pipeline in float;
+    when ours ran float because this CPU has no int8 dot products (``detection.int8: auto``), the 7-bit int8
+    build (``always``). None for other models and backends."""
     det = base.detection
-    if SHIPPED not in (det.light_model, det.sign_model) or det.model_file(SHIPPED) == str(DEFAULT_MODEL):
+    if SHIPPED not in (det.light_model, det.sign_model):
         return None
-    float_overrides = {f"detection.{key}": str(DEFAULT_MODEL) for key in ("light_model", "sign_model")
-                       if getattr(det, key) == SHIPPED}
-    r = _phase("ours, float model", make_config(options, float_overrides), views, frames, warmup, log,
-               provider=provider)
-    return {"int8": _short(ours), "float": _short(r),
-            "speedup": round(r["pipeline_ms"]["p50"] / ours["pipeline_ms"]["p50"], 3)}
+    shipped = det.model_file(SHIPPED)
+    forced = dataclasses.replace(det, int8="always").model_file(SHIPPED)
+    if shipped != str(DEFAULT_MODEL):
+        other, int8_model = "never", shipped
+    elif det.int8 == "auto" and forced != str(DEFAULT_MODEL):  # float by `auto`'s choice: what `always` would buy
+        other, int8_model = "always", forced
+    else:  # OpenVINO, a GPU, or int8 turned off by the user
+        return None
+    r = _phase(f"ours, detection.int8={other}", make_config(options, {"detection.int8": other}), views, frames,
+               warmup, log, provider=provider)
+    int8, flt = (ours, r) if other == "never" else (r, ours)
+    return {"int8": _short(int8), "float": _short(flt), "shipped": "int8" if other == "never" else "float",
+            "int8_model": Path(int8_model).name,
+            "speedup": round(flt["pipeline_ms"]["p50"] / int8["pipeline_ms"]["p50"], 3)}
 
 
 def _pct(share: float | None) -> str:
@@ -480,7 +490,7 @@ def run_benchmark(options: BenchOptions, log: Log = _quiet,
         r = _phase(f"ours {label}", make_config(options, extra), views, vframes, vwarm, log, provider=head)
         variants.append({"variant": label, "overrides": extra, **_short(r)})
     result["variants"] = variants
-    result["quantization"] = _float_baseline(options, base, ours, views, vframes, vwarm, log, head) \
+    result["quantization"] = _other_build(options, base, ours, views, vframes, vwarm, log, head) \
         if ours_detectors is None else None
 
     # 4. paper

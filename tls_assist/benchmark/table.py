@@ -190,7 +190,9 @@ def markdown(result: dict[str, Any]) -> str:
 
     quant = result.get("quantization")
     if quant:
-        out += _pair_table("Shipped int8 build against the float build (same run)", "model",
+        shipped = quant.get("shipped", "int8")
+        out += _pair_table(f"The int8 build (`{quant.get('int8_model', 'tls_detector_int8.onnx')}`) against the "
+                           f"float build (same run; ours ran {shipped})", "model",
                            ("detections / frame", lambda q: _f(q["detections_per_frame"], 2)),
                            [(name, quant[name]) for name in ("int8", "float")],
                            f"speedup of int8 over float (medians): {quant['speedup']:.2f}x")
