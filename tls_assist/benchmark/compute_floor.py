@@ -26,6 +26,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from tls_assist.detection.onnx_detector import open_session
 from tls_assist.onnx_wire import model as onnx_model, node, tensor, value_info
 
 #: (channels, height, width) of 3x3 convolutions like those of YOLO11n's backbone on a 576x1280 input.
@@ -33,6 +34,7 @@ RATE_SHAPES = ((32, 144, 320), (64, 72, 160), (128, 36, 80))
 #: Operators whose multiply-accumulates are counted.
 COUNTED_OPS = ("Conv", "MatMul", "Gemm")
 _QDQ_OPS = ("QuantizeLinear", "DequantizeLinear", "QLinearConv", "ConvInteger")
+_CPU = ["CPUExecutionProvider"]
 
 
 def conv_model(channels: int, height: int, width: int, int8: bool = False, seed: int = 0) -> bytes:
@@ -63,22 +65,6 @@ def conv_model(channels: int, height: int, width: int, int8: bool = False, seed:
 
 
 # --- the work and the rate ------------------------------------------------------------------------------------
-
-
-def _session(model: str | Path | bytes, threads: int, optimise: bool = True, profile_dir: str | None = None):
-    import onnxruntime as ort
-
-    options = ort.SessionOptions()
-    options.log_severity_level = 3
-    if threads > 0:
-        options.intra_op_num_threads = threads
-    if not optimise:
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
-    if profile_dir is not None:
-        options.enable_profiling = True
-        options.profile_file_prefix = str(Path(profile_dir) / "ort")
-    source = model if isinstance(model, bytes) else str(model)
-    return ort.InferenceSession(source, options, providers=["CPUExecutionProvider"])
 
 
 def _shape(entry: dict[str, list[int]]) -> list[int]:
@@ -113,7 +99,7 @@ def network_macs(model: str | Path, input_shape: Sequence[int]) -> dict[str, Any
     from a profiled unoptimised run (the graph as exported: no fusion, no layout change); ``int8`` when the graph
     holds quantisation operators."""
     with tempfile.TemporaryDirectory(prefix="tls_floor_") as tmp:
-        session = _session(model, 1, optimise=False, profile_dir=tmp)
+        session = open_session(Path(model), 1, _CPU, "model", optimise_graph=False, profile_dir=tmp)
         session.run(None, {session.get_inputs()[0].name: np.zeros(tuple(input_shape), np.float32)})
         events = json.loads(Path(session.end_profiling()).read_text(encoding="utf-8"))
     ops = {(e.get("args") or {}).get("op_name") for e in events if e.get("cat") == "Node"}
@@ -126,7 +112,7 @@ def conv_rate(threads: int, int8: bool = False, runs: int = 15, warmup: int = 3)
     ``threads`` intra-op threads (0 = onnxruntime's choice)."""
     best: tuple[float, tuple[int, int, int]] = (0.0, RATE_SHAPES[0])
     for c, h, w in RATE_SHAPES:
-        session = _session(conv_model(c, h, w, int8), threads)
+        session = open_session(conv_model(c, h, w, int8), threads, _CPU, "convolution")
         feed = {"x": np.random.default_rng(0).random((1, c, h, w), np.float32)}
         for _ in range(warmup):
             session.run(None, feed)
@@ -158,8 +144,8 @@ def compute_floor(model: str | Path, input_shape: Sequence[int], threads: int,
 
 
 def describe(floor: dict[str, Any]) -> str:
-    """One line: 'the network's 5.69 GMAC at 1x3x576x1280 at this CPU's best float32 convolution rate (78.4
-    GMAC/s, 2 threads) take at least 72.6 ms'."""
+    """One line: 'the network's 5.79 GMAC at 1x3x576x1280 at this CPU's best float32 convolution rate (92.5
+    GMAC/s, threads auto) take at least 62.6 ms (76 % of the 81.9 ms measured)'."""
     shape = "x".join(str(v) for v in floor["input_shape"])
     threads = floor["threads"] or "auto"
     text = (f"the network's {floor['gmacs']:.2f} GMAC at {shape} at this CPU's best {floor['precision']} "
@@ -171,8 +157,8 @@ def describe(floor: dict[str, Any]) -> str:
 
 
 def floor_note(floor: dict[str, Any]) -> str:
-    """The short form, for a target's note: 'compute floor of the first pass 69.5 ms here (5.79 GMAC at
-    576x1280, float32 at 83.3 GMAC/s)'."""
+    """The short form, for a target's note: 'compute floor of the first pass 62.6 ms here (5.79 GMAC at
+    576x1280, float32 at 92.5 GMAC/s)'."""
     h, w = floor["input_shape"][-2:]
     return (f"compute floor of the first pass {floor['floor_ms']:.1f} ms here ({floor['gmacs']:.2f} GMAC at "
             f"{h}x{w}, {floor['precision']} at {floor['rate_gmacs_per_s']:.1f} GMAC/s)")

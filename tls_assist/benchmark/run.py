@@ -33,12 +33,12 @@ import numpy as np
 
 from tls_assist.benchmark import machine as machine_info
 from tls_assist.benchmark import paper_models
+from tls_assist.benchmark.compute_floor import compute_floor
 from tls_assist.benchmark.frames import SOURCE_FOV_DEG, ThreeView, coverage, example_frames, load_three_views
 from tls_assist.benchmark.stats import summary
 from tls_assist.config import DEFAULT_MODEL, SHIPPED, PipelineConfig, load_config
 from tls_assist.detection import (FocusDetector, LampLookDetector, OnnxDetector, TwoStageDetector, first_pass_input,
                                   layer)
-from tls_assist.benchmark.compute_floor import compute_floor
 from tls_assist.detection.lamp_look import INPUT_SIDE
 from tls_assist.detection.yolo_decode import decode_yolo
 from tls_assist.errors import ConfigError

@@ -29,12 +29,14 @@ def read_class_names(metadata: Mapping[str, str], path: Path) -> list[str]:
     return [str(n) for n in names]
 
 
-def open_session(path: Path, threads: int, providers: list[str], what: str, optimise_graph: bool = True):
-    """An onnxruntime session, quiet, with ``threads`` intra-op threads (0 = its choice); a file onnxruntime
-    cannot read is a ModelError naming ``what`` it was meant to be. Without ``optimise_graph`` the graph runs as
-    written: a QDQ (int8) model as dequantise -> float operator -> quantise, the integer arithmetic of a CPU with
-    int8 dot products up to rounding, whatever this CPU has (the fused kernels of CPUs without them sum in int16,
-    see ``tls_assist/training/quantize.py``)."""
+def open_session(source: Path | bytes, threads: int, providers: list[str], what: str, optimise_graph: bool = True,
+                 profile_dir: str | Path | None = None):
+    """An onnxruntime session of a model file (or serialised model), quiet, with ``threads`` intra-op threads (0 =
+    its choice); a model onnxruntime cannot read is a ModelError naming ``what`` it was meant to be. Without
+    ``optimise_graph`` the graph runs as written: a QDQ (int8) model as dequantise -> float operator -> quantise,
+    the integer arithmetic of a CPU with int8 dot products up to rounding, whatever this CPU has (the fused kernels
+    of CPUs without them sum in int16, see ``tls_assist/training/quantize.py``). ``profile_dir``: onnxruntime's
+    profile of every run goes there (``session.end_profiling()`` names the file)."""
     import onnxruntime as ort
 
     options = ort.SessionOptions()
@@ -43,10 +45,14 @@ def open_session(path: Path, threads: int, providers: list[str], what: str, opti
         options.intra_op_num_threads = threads
     if not optimise_graph:
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+    if profile_dir is not None:
+        options.enable_profiling = True
+        options.profile_file_prefix = str(Path(profile_dir) / "ort")
+    name = "(a serialised model)" if isinstance(source, bytes) else source
     try:
-        return ort.InferenceSession(str(path), options, providers=providers)
+        return ort.InferenceSession(source if isinstance(source, bytes) else str(source), options, providers=providers)
     except Exception as exc:  # onnxruntime raises its own exception types for corrupt files
-        raise ModelError(f"{what} {path} cannot be loaded by onnxruntime ({exc}); it is corrupt or not an ONNX "
+        raise ModelError(f"{what} {name} cannot be loaded by onnxruntime ({exc}); it is corrupt or not an ONNX "
                          "model") from None
 
 
