@@ -93,7 +93,12 @@ def test_the_floor_is_the_work_over_the_rate(tmp_path, monkeypatch):
     assert floor["floor_share"] == round(1e3 * macs / 1e10 / 50.0, 3) and floor["precision"] == "float32"
     assert cf.describe(floor) == ("the network's 0.42 GMAC at 1x64x72x160 at this CPU's best float32 convolution "
                                   "rate (10.0 GMAC/s, threads 1) take at least 42.5 ms (85 % of the 50.0 ms measured)")
-    assert cf.floor_note(floor) == "compute floor of the first pass 42.5 ms here (0.42 GMAC at 72x160, float32 at 10.0 GMAC/s)"
+    assert cf.floor_note(floor) == ("compute floor of the first pass 42.5 ms here (0.42 GMAC at 72x160, float32 at "
+                                    "10.0 GMAC/s)")
+    assert floor["disturbed"] is False
+    # a rate taken while the machine was slower than during the timing gives a floor above the time: said so
+    slower = cf.compute_floor(path, (1, 64, 72, 160), threads=1, measured_ms=40.0)
+    assert slower["disturbed"] is True and cf.describe(slower).endswith("(other load), rerun")
 
 
 @pytest.mark.parametrize("int8", [False, True])

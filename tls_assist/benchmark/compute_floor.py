@@ -7,9 +7,10 @@ that. Both halves are measured on the machine, nothing is looked up:
 
 * the MACs come from one profiled onnxruntime run of the model at the input shape, without graph optimisations
   (every Conv, MatMul and Gemm with the shapes it ran at; no ``onnx`` package needed);
-* the rate is the best median of a few compute-bound 3x3 convolutions of the sizes the YOLO backbone runs on the
-  panorama, built here as small ONNX graphs with random weights, in a session with the detector's thread count;
-  in float, and for a QDQ (int8) model also through onnxruntime's quantised convolution.
+* the rate is the best of a few compute-bound 3x3 convolutions of the sizes the YOLO backbone runs on the
+  panorama, each timed by its fastest run, built here as small ONNX graphs with random weights, in a session
+  with the detector's thread count; in float, or for a QDQ (int8) model through onnxruntime's quantised
+  convolution.
 
 The floor counts convolution work only (activations, concatenations, resizing and decoding come on top), at the
 best rate a lone convolution reached, so a real run is always slower; the share of the floor in the measured time
@@ -29,8 +30,9 @@ import numpy as np
 from tls_assist.detection.onnx_detector import open_session
 from tls_assist.onnx_wire import model as onnx_model, node, tensor, value_info
 
-#: (channels, height, width) of 3x3 convolutions like those of YOLO11n's backbone on a 576x1280 input.
-RATE_SHAPES = ((32, 144, 320), (64, 72, 160), (128, 36, 80))
+#: (channels, height, width) of 3x3 convolutions like those of YOLO11n's backbone on a 576x1280 input, from its
+#: second stage to its last.
+RATE_SHAPES = ((32, 144, 320), (64, 72, 160), (128, 36, 80), (256, 18, 40))
 #: Operators whose multiply-accumulates are counted.
 COUNTED_OPS = ("Conv", "MatMul", "Gemm")
 _QDQ_OPS = ("QuantizeLinear", "DequantizeLinear", "QLinearConv", "ConvInteger")
@@ -107,9 +109,10 @@ def network_macs(model: str | Path, input_shape: Sequence[int]) -> dict[str, Any
     return {"macs": sum(by_op.values()), "by_op": by_op, "int8": any(op in ops for op in _QDQ_OPS)}
 
 
-def conv_rate(threads: int, int8: bool = False, runs: int = 15, warmup: int = 3) -> dict[str, Any]:
-    """{macs_per_s, best_shape}: the best median rate of the ``RATE_SHAPES`` convolutions in a session with
-    ``threads`` intra-op threads (0 = onnxruntime's choice)."""
+def conv_rate(threads: int, int8: bool = False, runs: int = 60, warmup: int = 5) -> dict[str, Any]:
+    """{macs_per_s, best_shape}: the best rate of the ``RATE_SHAPES`` convolutions in a session with ``threads``
+    intra-op threads (0 = onnxruntime's choice), each from its fastest run: a rate the CPU has shown it reaches
+    (a median would move the floor with the machine's other load)."""
     best: tuple[float, tuple[int, int, int]] = (0.0, RATE_SHAPES[0])
     for c, h, w in RATE_SHAPES:
         session = open_session(conv_model(c, h, w, int8), threads, _CPU, "convolution")
@@ -121,7 +124,7 @@ def conv_rate(threads: int, int8: bool = False, runs: int = 15, warmup: int = 3)
             start = time.perf_counter()
             session.run(None, feed)
             times.append(time.perf_counter() - start)
-        rate = c * c * 9 * h * w / float(np.median(times))
+        rate = c * c * 9 * h * w / min(times)
         best = max(best, (rate, (c, h, w)))
     return {"macs_per_s": best[0], "best_shape": list(best[1])}
 
@@ -130,7 +133,9 @@ def compute_floor(model: str | Path, input_shape: Sequence[int], threads: int,
                   measured_ms: float | None = None) -> dict[str, Any]:
     """The network's MACs at ``input_shape`` over this CPU's best convolution rate (int8 for a QDQ model), as
     {input_shape, gmacs, by_op_gmacs, precision, threads, rate_gmacs_per_s, rate_shape, floor_ms, measured_ms,
-    floor_share}; ``floor_share`` is floor / measured (None without a measurement)."""
+    floor_share, disturbed}; ``floor_share`` is floor / measured (None without a measurement); ``disturbed`` when
+    the floor exceeds the measured time, i.e. the machine ran slower while the rate was taken than while the
+    network was timed (other load), so the floor is too high."""
     counted = network_macs(model, input_shape)
     rate = conv_rate(threads, counted["int8"])
     floor_ms = 1e3 * counted["macs"] / rate["macs_per_s"] if rate["macs_per_s"] > 0 else None
@@ -140,7 +145,8 @@ def compute_floor(model: str | Path, input_shape: Sequence[int], threads: int,
             "rate_gmacs_per_s": round(rate["macs_per_s"] / 1e9, 1), "rate_shape": rate["best_shape"],
             "floor_ms": None if floor_ms is None else round(floor_ms, 1),
             "measured_ms": None if measured_ms is None else round(float(measured_ms), 1),
-            "floor_share": None if floor_ms is None or not measured_ms else round(floor_ms / measured_ms, 3)}
+            "floor_share": None if floor_ms is None or not measured_ms else round(floor_ms / measured_ms, 3),
+            "disturbed": bool(floor_ms is not None and measured_ms and floor_ms > measured_ms)}
 
 
 def describe(floor: dict[str, Any]) -> str:
@@ -153,6 +159,8 @@ def describe(floor: dict[str, Any]) -> str:
             f"{floor['floor_ms']:.1f} ms")
     if floor.get("floor_share"):
         text += f" ({100 * floor['floor_share']:.0f} % of the {floor['measured_ms']:.1f} ms measured)"
+    if floor.get("disturbed"):
+        text += "; more than the time measured: the machine was slower while the rate was taken (other load), rerun"
     return text
 
 
