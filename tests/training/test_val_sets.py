@@ -39,15 +39,21 @@ def test_real_light_variant_holds_the_test_split_heads_with_their_origins(small_
     assert pasted >= 184  # one to three heads per frame
 
 
-@pytest.mark.parametrize("scale, split", [(0.5, "val_x0.5"), (0.75, "val_x0.75")])
-def test_scaled_variant_resizes_the_frames_and_keeps_the_labels(small_builds, scale, split):
+@pytest.mark.parametrize("scale, source, split", [(0.5, "val", "val_x0.5"), (0.75, "val", "val_x0.75"),
+                                                  (0.5, "val_tl_real", "val_tl_real_x0.5")])
+def test_scaled_variant_resizes_the_frames_and_keeps_the_labels(small_builds, scale, source, split):
     a = small_builds[0]
-    info = vs.build_scaled_variant(a, scale)
-    assert info["split"] == split and info["images"] == len(list((a / "images" / "val").glob("*.jpg")))
-    for src in sorted((a / "images" / "val").glob("*.jpg")):
+    if source != "val":
+        vs.build_val_variant(a, "tl_real")
+    info = vs.build_scaled_variant(a, scale, source)
+    assert info["split"] == split and info["images"] == len(list((a / "images" / source).glob("*.jpg")))
+    for src in sorted((a / "images" / source).glob("*.jpg")):
         full, small = cv2.imread(str(src)), cv2.imread(str(a / "images" / split / src.name))
         assert small.shape[:2] == (round(full.shape[0] * scale), round(full.shape[1] * scale))
-    assert read_labels(a, split) == read_labels(a, "val")
+    assert read_labels(a, split) == read_labels(a, source)
+    if source != "val":  # the origins too: the evaluation scores the real heads apart
+        origins = sorted((a / "origins" / source).glob("*.txt"))
+        assert origins and all((a / "origins" / split / o.name).read_text() == o.read_text() for o in origins)
     assert yaml.safe_load((a / f"data_{split}.yaml").read_text())["val"] == f"images/{split}"
 
 

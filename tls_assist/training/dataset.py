@@ -427,11 +427,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--val-variants", action="store_true",
                     help="also write the extra held-out sets: signs of one origin (data_val_icon.yaml, "
                          "data_val_gtsrb.yaml), real traffic-light heads of the tl_crops test split "
-                         "(data_val_tl_real.yaml), the frames at half size (data_val_x0.5.yaml) and the frames "
+                         "(data_val_tl_real.yaml), both at half size (data_val_x0.5.yaml, data_val_tl_real_x0.5.yaml) and the frames "
                          "two by two side by side (data_val_pairs.yaml, data_val_pairs_tl_real.yaml, "
                          "data_val_pairs_x0.5.yaml)")
     ap.add_argument("--val-scales", type=float, nargs="+", default=list(VAL_SCALES), metavar="S",
-                    help="with --val-variants: the sizes of the resized held-out sets, data_val_x<S>.yaml "
+                    help="with --val-variants: the sizes of the resized held-out sets, data_val_x<S>.yaml and "
+                         "data_val_tl_real_x<S>.yaml "
                          "(default: 0.5); e.g. 0.75 shows what a detector input of 0.75 of the panorama would see")
     a = ap.parse_args(argv)
     if any(not 0.0 < s <= 4.0 for s in a.val_scales):

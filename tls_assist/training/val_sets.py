@@ -3,7 +3,8 @@
 
 * ``val_<origin>``: every Town02 frame with pasted objects of one origin only (held-out GTSRB tracks, icons, or
   the real heads of the ``tl_crops`` test split), so that each is scored apart;
-* ``val_x<scale>``: the held-out frames resized (small objects the full-size frames hardly hold);
+* ``val_x<scale>`` / ``val_tl_real_x<scale>``: the held-out frames, and those with the real heads, resized (small
+  objects the full-size frames hardly hold);
 * ``val_pairs`` / ``val_pairs_tl_real`` / ``val_pairs_x<scale>``: those frames two by two side by side (a panorama's width with every
   object at its own size).
 
@@ -32,15 +33,16 @@ VAL_SCALES = (0.5,)
 def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: bool = False,
                        scales: Sequence[float] = VAL_SCALES) -> None:
     """The extra held-out sets :func:`build_val_variant` (one per origin of the pasted objects),
-    :func:`build_scaled_variant` (one per size in ``scales``) and :func:`build_paired_variant` (the full-size
+    :func:`build_scaled_variant` (one per size in ``scales``, of the frames and of those with real heads) and :func:`build_paired_variant` (the full-size
     frames, the real-head set and each resized set side by side)."""
     ds_dir = Path(ds_dir)
     for origin in VAL_ORIGINS:
         if not (only_missing and (ds_dir / f"data_val_{origin}.yaml").exists()):
             build_val_variant(ds_dir, origin, cfg)
     for scale in scales:
-        if not (only_missing and (ds_dir / f"data_val_x{scale:g}.yaml").exists()):
-            build_scaled_variant(ds_dir, scale)
+        for source in ("val", "val_tl_real"):
+            if not (only_missing and (ds_dir / f"data_{source}_x{scale:g}.yaml").exists()):
+                build_scaled_variant(ds_dir, scale, source)
     for source in ("val", "val_tl_real", *(f"val_x{scale:g}" for scale in scales)):
         if not (only_missing and (ds_dir / f"data_{paired_name(source)}.yaml").exists()):
             build_paired_variant(ds_dir, source)
@@ -112,11 +114,11 @@ def _fresh_split_dirs(ds_dir: Path, source: str, split: str) -> None:
 
 def build_scaled_variant(ds_dir: str | Path, scale: float, source: str = "val") -> dict:
     """The held-out frames of ``images/<source>`` resized by ``scale`` (INTER_AREA), labels unchanged (YOLO
-    labels are relative), as ``images/val_x<scale>`` and ``data_val_x<scale>.yaml``: at 0.5 the held-out
-    town's 15-50 px lights become the 8-25 px lights a 10-15 px target needs, of which the full-size frames
-    hold one."""
+    labels are relative), as ``images/<source>_x<scale>`` and ``data_<source>_x<scale>.yaml`` (``val_x0.5``):
+    at 0.5 the held-out town's 15-50 px lights become the 8-25 px lights a 10-15 px target needs, of which the
+    full-size frames hold one."""
     ds_dir = Path(ds_dir)
-    split = f"val_x{scale:g}"
+    split = f"{source}_x{scale:g}"
     _fresh_split_dirs(ds_dir, source, split)
     n_img = 0
     for path in sorted((ds_dir / "images" / source).glob("*.jpg")):
