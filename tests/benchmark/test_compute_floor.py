@@ -99,6 +99,7 @@ def test_the_floor_is_the_work_over_the_rate(tmp_path, monkeypatch):
     # a rate taken while the machine was slower than during the timing gives a floor above the time: said so
     slower = cf.compute_floor(path, (1, 64, 72, 160), threads=1, measured_ms=40.0)
     assert slower["disturbed"] is True and cf.describe(slower).endswith("(other load), rerun")
+    assert cf.floor_note(slower).endswith("; taken under other load, too high: rerun")
 
 
 @pytest.mark.parametrize("int8", [False, True])

@@ -168,8 +168,9 @@ def floor_note(floor: dict[str, Any]) -> str:
     """The short form, for a target's note: 'compute floor of the first pass 62.6 ms here (5.79 GMAC at
     576x1280, float32 at 92.5 GMAC/s)'."""
     h, w = floor["input_shape"][-2:]
-    return (f"compute floor of the first pass {floor['floor_ms']:.1f} ms here ({floor['gmacs']:.2f} GMAC at "
+    note = (f"compute floor of the first pass {floor['floor_ms']:.1f} ms here ({floor['gmacs']:.2f} GMAC at "
             f"{h}x{w}, {floor['precision']} at {floor['rate_gmacs_per_s']:.1f} GMAC/s)")
+    return note + ("; taken under other load, too high: rerun" if floor.get("disturbed") else "")
 
 
 __all__ = ["RATE_SHAPES", "conv_model", "macs_of", "network_macs", "conv_rate", "compute_floor", "describe",
