@@ -39,3 +39,21 @@ def test_model_size_name(desc, name):
 def test_panorama_is_720x1280():
     assert latency.panorama_from(None).shape == (720, 1280, 3)
     assert latency.panorama_from(np.zeros((380, 640, 3), np.uint8)).shape == (720, 1280, 3)
+
+
+def test_a_compute_floor_that_fails_leaves_the_timing_and_says_why(monkeypatch):
+    from tls_assist.config import DEFAULT_MODEL
+
+    if not DEFAULT_MODEL.is_file():
+        pytest.skip("the shipped model is not built yet")
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("profiling is not available")
+
+    monkeypatch.setattr(latency, "compute_floor", broken)
+    out = latency.measure_latency(DEFAULT_MODEL, {"red": 0.25}, 320, 0.5,
+                                  {latency.PANORAMA_NAME: latency.panorama_from(None)}, threads=(1,), runs=1,
+                                  warmup=0, backends=["onnxruntime-cpu"])
+    (row,) = out["rows"]
+    assert row["median_ms"] > 0 and "compute_floor" not in row
+    assert out["notes"] == ["compute floor not measured (1 threads): profiling is not available"]

@@ -288,9 +288,12 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
             "raw_candidates": int(output.shape[-1]),
         })
         if det.backend == "onnxruntime" and det.provider == "CPUExecutionProvider":
-            out[-1]["compute_floor"] = compute_floor(det.path, plan.buffer.shape,
-                                                     det.session.get_session_options().intra_op_num_threads,
-                                                     out[-1]["inference_ms"]["p50"])
+            try:
+                out[-1]["compute_floor"] = compute_floor(det.path, plan.buffer.shape,
+                                                         det.session.get_session_options().intra_op_num_threads,
+                                                         out[-1]["inference_ms"]["p50"])
+            except Exception as exc:  # noqa: BLE001 - the floor is information; the timings stand
+                out[-1]["compute_floor_error"] = str(exc)[:300]
         found = det.detect(image)
         look = layer(wrapper, LampLookDetector)
         if look is not None:

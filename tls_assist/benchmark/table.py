@@ -157,6 +157,8 @@ def markdown(result: dict[str, Any]) -> str:
         for b in ours["detector_breakdown"]:
             if b.get("compute_floor"):
                 out += [f"Compute floor ({b['families']}): {compute_floor.describe(b['compute_floor'])}.", ""]
+            elif b.get("compute_floor_error"):
+                out += [f"Compute floor ({b['families']}): not measured ({b['compute_floor_error']}).", ""]
 
     out += ["## Inference backends (ours)", "",
             _row(["backend", "provider", "status", "median ms", "p95 ms", "detections / frame", "other CPU"]),

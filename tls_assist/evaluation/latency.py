@@ -176,7 +176,10 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
                              "input_hw": list(image.shape[:2]), **stats})
                 shape = first_pass_input(det, image.shape[:2])
                 if backend == "onnxruntime-cpu" and name == PANORAMA_NAME and shape is not None:
-                    timed[-1]["compute_floor"] = compute_floor(model, shape, n_threads, stats["median_ms"])
+                    try:
+                        timed[-1]["compute_floor"] = compute_floor(model, shape, n_threads, stats["median_ms"])
+                    except Exception as exc:  # noqa: BLE001 - the floor is information; the timing stands
+                        notes.append(f"compute floor not measured ({n_threads or 'auto'} threads): {exc}")
     load_after = _loadavg()
     if load_before is not None and load_after is not None and max(load_before, load_after) > 1.5 * _cpus():
         notes.append(f"the machine was busy while timing (1-min load average {load_before:.1f} -> {load_after:.1f} on "
