@@ -99,7 +99,7 @@ def test_off_is_a_state_not_a_boolean():
     ("onnxruntime", "CPUExecutionProvider", "auto", {"avx2", "amx_int8"}, "shipped", INT8_MODEL),
     ("onnxruntime", "CPUExecutionProvider", "auto", None, "shipped", INT8_MODEL),  # flags unreadable: as before
     ("onnxruntime", "CPUExecutionProvider", "auto", {"avx2", "avx512f"}, "shipped", DEFAULT_MODEL),  # no dot product
-    ("onnxruntime", "CPUExecutionProvider", "always", {"avx2"}, "shipped", INT8_7BIT_MODEL),  # sums that cannot saturate
+    ("onnxruntime", "CPUExecutionProvider", "always", {"avx2"}, "shipped", INT8_7BIT_MODEL),  # sums cannot saturate
     ("onnxruntime", "CPUExecutionProvider", "always", {"avx512_vnni"}, "shipped", INT8_MODEL),
     ("onnxruntime", "CPUExecutionProvider", "never", {"avx512_vnni"}, "shipped", DEFAULT_MODEL),
     ("onnxruntime", "CUDAExecutionProvider", "always", {"avx512_vnni"}, "shipped", DEFAULT_MODEL),
@@ -120,3 +120,14 @@ def test_null_model_means_the_shipped_one(tmp_path):
     path = tmp_path / "c.yaml"
     path.write_text("detection:\n  light_model: null\n")
     assert load_config(path).detection.light_model == "shipped"
+
+
+def test_the_fast_cpu_example_config_loads_and_picks_the_fast_builds(monkeypatch):
+    from tls_assist.detection import cpu_features
+
+    monkeypatch.setattr(cpu_features, "cpu_flags", lambda: frozenset({"avx2"}))
+    path = Path(__file__).resolve().parents[1] / "examples" / "configs" / "fast-cpu.yaml"
+    det = load_config(path).detection
+    assert det.focus_imgsz == 640 and det.model_file("shipped") == str(INT8_7BIT_MODEL)
+    shipped = PipelineConfig().detection  # everything else as shipped
+    assert (det.imgsz, det.lamp_look_windows, det.rows) == (shipped.imgsz, shipped.lamp_look_windows, shipped.rows)
