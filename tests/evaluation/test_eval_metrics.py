@@ -271,3 +271,5 @@ def test_lights_of_each_origin_are_scored_apart_in_any_state():
     assert by_origin["tl_real"]["light"]["recall"] == 0.5  # found in any state; the 12 px head missed
     assert by_origin["tl_real"]["light >= 15 px"]["recall"] == 1.0 and by_origin["tl_real"]["light >= 15 px"]["gt"] == 1
     assert by_origin["tl_real"]["green"]["recall"] == 0.0  # per state, the misread head is a miss
+    small = by_origin["tl_real"]["light 10-15 px"]  # the small-light target's bucket, per origin
+    assert small["gt"] == 1 and small["recall"] == 0.0 and by_origin["carla"]["light 10-15 px"]["gt"] == 0

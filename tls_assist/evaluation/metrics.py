@@ -50,6 +50,7 @@ SIZE_BUCKETS: tuple[tuple[str, float, float], ...] = (
 )
 LIGHT = "light"
 LIGHT_GE15 = "light >= 15 px"
+LIGHT_10_15 = "light 10-15 px"
 MISSED = "missed"
 NO_GT = "(none)"
 GROUPS: dict[str, tuple[str, ...]] = {"lights": LIGHT_STATES, "signs": SIGN_CLASSES}
@@ -390,6 +391,7 @@ def evaluate(images: Sequence[ImageData], class_names: Sequence[str], conf_thr: 
         if light_view is not None and (lm.gt_origin == origin).any():  # e.g. pasted real heads vs CARLA's own
             by_origin[origin][LIGHT] = origin_counts(lm, 0, origin, min_height=0.0)
             by_origin[origin][LIGHT_GE15] = origin_counts(lm, 0, origin, min_height=15.0)
+            by_origin[origin][LIGHT_10_15] = origin_counts(lm, 0, origin, min_height=10.0, max_height=15.0)
 
     return {
         "definitions": {"iou_thresholds": IOU_THRESHOLDS.tolist(), "ap_method": ap_method,
@@ -448,11 +450,14 @@ def sign_min_height(m: Matched, names: Sequence[str], min_height: float) -> dict
     return out
 
 
-def origin_counts(m: Matched, c: int, origin: str, min_height: float) -> dict[str, Any]:
-    """P/R/F1 of class ``c`` on the GT boxes of one origin. False positives are attributed to the origin of the
-    GT box they overlap most (any class, e.g. a misread GTSRB sign); FPs on background count for every origin."""
-    gt_mask = (m.gt_cls == c) & (m.gt_origin == origin) & (m.gt_h >= min_height)
-    pred_mask = (m.pred_cls == c) & (m.pred_h >= min_height)
+def origin_counts(m: Matched, c: int, origin: str, min_height: float,
+                  max_height: float = np.inf) -> dict[str, Any]:
+    """P/R/F1 of class ``c`` on the GT boxes of one origin that are ``min_height`` to under ``max_height`` tall
+    (predictions by their own height, as in the size buckets). False positives are attributed to the origin of
+    the GT box they overlap most (any class, e.g. a misread GTSRB sign); FPs on background count for every
+    origin."""
+    gt_mask = (m.gt_cls == c) & (m.gt_origin == origin) & (m.gt_h >= min_height) & (m.gt_h < max_height)
+    pred_mask = (m.pred_cls == c) & (m.pred_h >= min_height) & (m.pred_h < max_height)
     ok = m.operating() & pred_mask
     tp_idx = ok & m.pred_tp[:, 0]
     tp = int(sum(m.gt_origin[m.pred_gt[p]] == origin for p in np.flatnonzero(tp_idx)))

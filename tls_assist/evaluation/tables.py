@@ -8,7 +8,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from tls_assist.benchmark.compute_floor import describe
 from tls_assist.detection.enlarge import MAX_ENLARGEMENT, SMALL_PX
 from tls_assist.evaluation.latency import PANORAMA_NAME
-from tls_assist.evaluation.metrics import LIGHT, LIGHT_GE15, SIZE_BUCKETS
+from tls_assist.evaluation.metrics import LIGHT, LIGHT_10_15, LIGHT_GE15, SIZE_BUCKETS
 from tls_assist.types import LIGHT_STATES, SIGN_CLASSES
 
 
@@ -77,7 +77,8 @@ def class_table(model: Mapping[str, Any]) -> str:
 
 
 #: How the class-agnostic light views read in the tables.
-VIEW_LABELS = {LIGHT: f"{LIGHT} (any state)", LIGHT_GE15: f"{LIGHT} (any state) >= 15 px"}
+VIEW_LABELS = {LIGHT: f"{LIGHT} (any state)", LIGHT_GE15: f"{LIGHT} (any state) >= 15 px",
+               LIGHT_10_15: f"{LIGHT} (any state) 10-15 px"}
 
 
 def _cell(value: float | None, n: int) -> str:
