@@ -72,7 +72,7 @@ detection:
   coarse_factor: 8
   # frames whose longest side is shorter are also seen enlarged toward it (at most 2x, the training tiles' largest enlargement), and that view's detections under 25 px tall (in the frame's pixels) join the frame's own: small street scenes hold small objects the detector finds at the scale of its training frames (640 px wide); larger frames are seen once; at most detection.imgsz is used; 0 = off
   min_imgsz: 640
-  # frames whose longest side is longer are first seen shrunk to it, and only their small proposals (under 100 px tall) at full resolution, in up to 8 windows of 160 px (coarse-to-fine, as AutoFocus): the detection stage on a 720x1280 panorama about 2x faster at 640 on a 2-core CPU (1.4-2.8x in six runs), at some cost in light precision (README, Models and figures); 0 = every frame at full resolution
+  # frames whose longest side is longer are first seen shrunk to it, and only their small proposals (under 100 px tall) at full resolution, in up to 8 windows of 160 px (coarse-to-fine, as AutoFocus): the detection stage on a 720x1280 panorama about 2x faster at 640 on a 2-core CPU (1.4-2.8x in six runs), at some cost in light precision and in lights of 10-15 px (README, Models and figures); 0 = every frame at full resolution
   focus_imgsz: 0
   # IoU above which two boxes of one class are the same object
   nms_iou: 0.5
