@@ -141,7 +141,8 @@ class DetectionConfig:
         0, "frames whose longest side is longer are first seen shrunk to it, and only their small proposals "
         "(under 100 px tall) at full resolution, in up to 8 windows of 160 px (coarse-to-fine, as AutoFocus): "
         "the detection stage on a 720x1280 panorama about 2x faster at 640 on a 2-core CPU (1.4-2.8x in six runs), "
-        "at some cost in light precision and in lights of 10-15 px (README, Models and figures); 0 = every frame at full resolution"
+        "at some cost in light precision and in lights of 10-15 px (README, Models and figures); 0 = every frame "
+        "at full resolution"
     )
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")
     rows: float = param(
