@@ -174,8 +174,9 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
                 stats = time_calls(lambda: det.detect(image), runs, warmup)
                 timed.append({"backend": backend, "threads": n_threads, "input": name,
                              "input_hw": list(image.shape[:2]), **stats})
-                shape = first_pass_input(det, image.shape[:2])
-                if backend == "onnxruntime-cpu" and name == PANORAMA_NAME and shape is not None:
+                shape = first_pass_input(det, image.shape[:2]) \
+                    if backend == "onnxruntime-cpu" and name == PANORAMA_NAME else None
+                if shape is not None:
                     try:
                         timed[-1]["compute_floor"] = compute_floor(model, shape, n_threads, stats["median_ms"])
                     except Exception as exc:  # noqa: BLE001 - the floor is information; the timing stands

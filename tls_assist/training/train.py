@@ -28,13 +28,9 @@ import json
 import os
 import platform
 import shutil
-import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Sequence
-
-import numpy as np
 
 from tls_assist.training.dataset import build_dataset, dataset_config
 from tls_assist.training.val_sets import VAL_ORIGINS, build_val_variants
