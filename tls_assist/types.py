@@ -18,6 +18,10 @@ LIGHT_STATES: tuple[str, ...] = ("red", "yellow", "green", "off")
 SIGN_CLASSES: tuple[str, ...] = ("stop", "yield", "speed_30", "speed_60", "speed_90")
 #: The fused class list of the shipped detector, in model output order.
 ALL_CLASSES: tuple[str, ...] = LIGHT_STATES + SIGN_CLASSES
+#: Label names that stand for a whole family: boxes that name no light state or sign type, as the CARLA
+#: data pack's (and most CARLA object-detection sets') ``traffic_light`` / ``traffic_sign`` do. Evaluation
+#: scores them class-agnostically against every class of the family.
+GENERIC_CLASSES: dict[str, tuple[str, ...]] = {"traffic_light": LIGHT_STATES, "traffic_sign": SIGN_CLASSES}
 
 
 def family(cls: str) -> str:

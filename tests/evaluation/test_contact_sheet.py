@@ -32,6 +32,22 @@ def test_errors_are_classified(gt, preds, expected):
     assert [(c.kind, c.cls, c.overlaps) for c in cases] == expected
 
 
+GENERIC = ["red", "green", "stop", "traffic_light", "traffic_sign"]
+
+
+@pytest.mark.parametrize("gt_cls, pred_cls, by_family, expected", [
+    (3, 0, True, []),                                          # a red box on a generic light: found
+    (3, 0, False, [("miss", "traffic_light", None), ("false_alarm", "red", "traffic_light")]),
+    (4, 2, True, []),                                          # a stop box on a generic sign
+    (4, 0, True, [("miss", "traffic_sign", None), ("false_alarm", "red", "traffic_sign")]),  # another family
+])
+def test_generic_labels_match_by_family(gt_cls, pred_cls, by_family, expected):
+    im = _image(gt_boxes=[(10, 10, 20, 40)], gt_cls=[gt_cls], pred_boxes=[(10, 10, 20, 40)], pred_scores=[0.9],
+                pred_cls=[pred_cls])
+    cases = find_errors([im], GENERIC, [0.5, 0.5, 0.5, np.inf, np.inf], by_family=by_family)
+    assert [(c.kind, c.cls, c.overlaps) for c in cases] == expected
+
+
 def test_min_height_drops_small_objects():
     im = _image(gt_boxes=[(0, 0, 5, 8), (0, 0, 10, 30)], gt_cls=[0, 0])
     assert [c.height_px for c in find_errors([im], NAMES, THRESHOLDS, min_height=15)] == [30.0]

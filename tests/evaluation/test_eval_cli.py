@@ -18,7 +18,7 @@ import pytest
 
 from tls_assist.config import DEFAULT_MODEL
 from tls_assist.evaluation.cli import main
-from tls_assist.types import ALL_CLASSES
+from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
 MODEL = Path(os.environ.get("TLS_ASSIST_EVAL_TEST_MODEL", DEFAULT_MODEL))
 needs_model = pytest.mark.skipif(not MODEL.is_file(), reason=f"no model at {MODEL} (the shipped model is not built "
@@ -110,6 +110,40 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     assert sheets["signs_misses"]["count"] == 1  # the fake yield sign, nothing else
     assert sum(s["count"] for s in sheets.values()) == 1
     assert all(Path(s["file"]).is_file() for s in sheets.values())
+
+
+@needs_model
+def test_eval_of_generic_labels_scores_families(labelled, tmp_path, capsys):
+    """The same frames labelled as the CARLA pack labels them (vehicle, traffic_light, traffic_sign: no state,
+    no type): every family object found at --conf t, the per-class rows without ground truth."""
+    data, t, counts = labelled
+    root = tmp_path / "generic"
+    shutil.copytree(data.parent / "images", root / "images")
+    reversed_names = list(reversed(ALL_CLASSES))
+    for label in (data.parent / "labels" / "val").glob("*.txt"):
+        rows = [line.split() for line in label.read_text().splitlines() if line.strip()]
+        lines = [" ".join(["1" if reversed_names[int(r[0])] in LIGHT_STATES else "2", *r[1:]]) for r in rows]
+        (root / "labels" / "val").mkdir(parents=True, exist_ok=True)
+        (root / "labels" / "val" / label.name).write_text("\n".join(lines) + "\n")
+    (root / "data.yaml").write_text(f"path: {root}\nval: images/val\nnames:\n  0: vehicle\n  1: traffic_light\n"
+                                    "  2: traffic_sign\n")
+    out = tmp_path / "eval.json"
+    rc = main(["--data", str(root / "data.yaml"), "--model", str(MODEL), "--imgsz", "640", "--conf", repr(t),
+               "--latency-runs", "0", "--json", str(out), "--no-progress", "--sign-classifier", "none",
+               "--light-classifier", "none", "--lamp-look-windows", "0", "--coarse-factor", "0", "--rows", "1"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "P / R / F1 / mAP of the families" in text and "traffic_light boxes name no light state" in text
+    (m,) = json.loads(out.read_text())["models"]
+    met = m["metrics"]
+    n_lights = sum(n for c, n in counts.items() if c in LIGHT_STATES)
+    n_signs = sum(counts.values()) - n_lights
+    assert met["light_detection"]["gt"] == n_lights and met["light_detection"]["recall"] == 1.0
+    assert met["sign_detection"]["gt"] == n_signs
+    assert met["sign_detection"]["found"] == n_signs - 1  # all but the fake yield
+    assert met["families"]["precision"] == 1.0
+    assert all(row["gt"] == 0 for row in met["classes"].values())
+    assert met["light_detection"]["confusion"]["without_state"] == {"gt": n_lights, "found": n_lights}
 
 
 @needs_model

@@ -64,11 +64,42 @@ def test_split_that_is_not_a_key_is_a_folder(yolo):
 def test_classes_map_by_name_onto_the_model(yolo):
     ds = load_dataset(yolo, "val")
     cmap = map_classes(ds, ALL_CLASSES)
+    # the generic traffic_sign gets a ground-truth-only class after the model's nine
     assert cmap.to_model.tolist() == [ALL_CLASSES.index("stop"), ALL_CLASSES.index("off"),
-                                      ALL_CLASSES.index("red"), -1, ALL_CLASSES.index("speed_30")]
-    assert cmap.unmapped == {"traffic_sign": 1}
+                                      ALL_CLASSES.index("red"), len(ALL_CLASSES), ALL_CLASSES.index("speed_30")]
+    assert cmap.eval_classes == [*ALL_CLASSES, "traffic_sign"]
+    assert cmap.unmapped == {} and cmap.generic == {"traffic_sign": 1}
     assert "yellow" in cmap.absent and "red" not in cmap.absent
-    assert any("traffic_sign (1 boxes)" in n for n in cmap.notes())
+    assert "yield" not in cmap.absent  # a sign family with generic boxes: scored by family, not absent
+    assert any("traffic_sign boxes name no sign type (1 boxes)" in n for n in cmap.notes())
+
+
+@pytest.mark.parametrize("names, to_model, generic, unmapped", [
+    # the CARLA data pack's classes: vehicles dropped, lights and signs by family
+    (["vehicle", "bike", "motobike", "traffic_light", "traffic_sign"], [-1, -1, -1, 9, 10],
+     {"traffic_light": 1, "traffic_sign": 1}, {"vehicle": 1, "bike": 1, "motobike": 1}),
+    # other datasets' spellings: COCO's "traffic light" / "stop sign", a speed-limit name
+    (["traffic light", "stop sign", "speed_limit_60", "give-way"], [9, 4, 7, 5], {"traffic_light": 1}, {}),
+    (["TrafficLight", "sign"], [9, 10], {"traffic_light": 1, "traffic_sign": 1}, {}),
+])
+def test_other_datasets_names_and_generic_families(tmp_path, names, to_model, generic, unmapped):
+    root = tmp_path / "ds"
+    write_image(root / "images" / "val" / "a.jpg")
+    write(root / "labels/val/a.txt", "".join(f"{i} 0.5 0.5 0.2 0.2\n" for i in range(len(names))))
+    write(root / "data.yaml", "path: .\nval: images/val\nnames:\n" + "".join(f"  {i}: {n}\n" for i, n in enumerate(names)))
+    cmap = map_classes(load_dataset(root / "data.yaml", "val"), ALL_CLASSES)
+    assert cmap.to_model.tolist() == to_model
+    assert cmap.generic == generic and cmap.unmapped == unmapped
+    assert cmap.eval_classes == [*ALL_CLASSES, *generic]
+
+
+def test_a_generic_family_the_model_lacks_is_not_scored(yolo):
+    """A signs-only model has no light family: traffic_light boxes are dropped, not scored."""
+    ds = load_dataset(yolo, "val")
+    ds.names[3] = "traffic_light"
+    cmap = map_classes(ds, ["stop", "speed_30"])
+    assert cmap.generic == {} and cmap.unmapped == {"off": 1, "red": 1, "traffic_light": 1}
+    assert cmap.to_model[3] == -1
 
 
 def test_no_shared_class_is_an_error(yolo):

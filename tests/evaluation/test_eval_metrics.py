@@ -159,6 +159,38 @@ def test_light_view_and_state_confusion():
     assert rep["groups"]["lights"]["tp"] == 1 and rep["groups"]["lights"]["gt"] == 3
 
 
+GENERIC_NAMES = [*NAMES, "traffic_light", "traffic_sign"]
+G = {n: i for i, n in enumerate(GENERIC_NAMES)}
+
+
+def generic_image(gts, preds) -> ImageData:
+    return ImageData.make([b for _, b in gts], [G[c] for c, _ in gts], [b for _, _, b in preds],
+                          [s for _, s, _ in preds], [G[c] for c, _, _ in preds])
+
+
+def test_generic_labels_are_scored_by_family_only():
+    """traffic_light / traffic_sign boxes (no state, no type) are found by a prediction of any class of their
+    family; they stay out of the per-class rows, the groups and the state matrix."""
+    a, b, c, d, e = (box_of_height(x, 20) for x in (0, 100, 200, 300, 400))
+    gts = [("traffic_light", a), ("traffic_light", b), ("red", c), ("traffic_sign", d)]
+    preds = [("red", 0.9, a), ("green", 0.8, c), ("speed_60", 0.9, d), ("stop", 0.7, e)]
+    rep = evaluate([generic_image(gts, preds)], GENERIC_NAMES, OPERATING)
+    light, sign = rep["light_detection"], rep["sign_detection"]
+    assert (light["gt"], light["tp"], light["fp"], light["found"]) == (3, 2, 0, 2)  # b missed
+    assert (sign["gt"], sign["tp"], sign["fp"], sign["found"]) == (1, 1, 1, 1)  # the stop on nothing: a FP
+    assert "traffic_light" not in rep["classes"] and "traffic_sign" not in rep["classes"]
+    assert rep["groups"]["all"]["gt"] == 1  # only the red box names a class
+    conf = light["confusion"]
+    assert conf["matched"] == 1 and conf["matrix"]["red"]["green"] == 1  # the stated box, read as green
+    assert conf["without_state"] == {"gt": 2, "found": 1}
+    fam = rep["families"]
+    assert (fam["gt"], fam["tp"], fam["fp"], fam["found"]) == (4, 3, 1, 3)
+    assert rep["generic_gt"] == {"traffic_light": 2, "traffic_sign": 1}
+    assert rep["size_buckets"]["sign"][">=25"]["gt"] == 0 and rep["size_buckets"]["sign"]["15-25"]["gt"] == 1
+    state = next(t for t in check_targets(rep) if t["key"] == "light_state_accuracy")
+    assert state["n"] == 1 and "2 GT lights without a state" in state["note"]
+
+
 def test_groups_pool_counts_and_average_ap():
     rep = report([image([("stop", GT), ("yield", ELSEWHERE)], [("stop", 0.9, GT)])])
     signs = rep["groups"]["signs"]

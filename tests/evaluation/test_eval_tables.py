@@ -51,3 +51,23 @@ def test_origins_get_their_own_table():
     assert "| carla | light (any state) | 1 | 1 | 0 | 1.000 | 1.000 | 1.000 |" in text
     assert "| tl_real | light (any state) >= 15 px | 1 | 0 | 0 | - | 0.000 | 0.000 |" in text
     assert "By origin" not in render(results())  # no origins recorded, no table
+
+
+def test_a_dataset_of_generic_labels_is_headlined_by_family():
+    """On a set labelled traffic_light / traffic_sign (the CARLA pack's) Table I gives the families' figures and
+    the per-class rows carry the class-agnostic sign view."""
+    names = [*ALL_CLASSES, "traffic_light", "traffic_sign"]
+    boxes = [(0, 0, 8, 20), (50, 50, 80, 80)]
+    im = ImageData.make(boxes, [len(ALL_CLASSES), len(ALL_CLASSES) + 1], boxes, [0.9, 0.8], [RED, STOP])
+    rep = evaluate([im], names, {c: 0.25 for c in ALL_CLASSES})
+    model = {"model": "m.onnx", "name": "YOLO11n", "info": {"params": 1, "file_mb": 1.0}, "class_notes": [],
+             "metrics": json_ready(rep), "latency": {"rows": [], "notes": []}, "targets": check_targets(rep)}
+    text = render(_clean({"dataset": {"root": "/d", "split": "val", "images": 1, "boxes": 2, "notes": []},
+                          "settings": {"imgsz": 640, "nms_iou": 0.5, "ap_method": "coco"}, "models": [model]}))
+    assert "P / R / F1 / mAP of the families" in text
+    assert "| lights (any state) AP50 | signs (any type) AP50 |" in text
+    # P, R, F1 of the families: both boxes found by a class of their family
+    assert "| YOLO11n (`m.onnx`) | 0.000 | 1.000 | 640 | 1.000 | 1.000 | 1.000 |" in text
+    assert "| **sign (any type)** | 1 | 1 | 1 | 0 | 1.000 | 1.000 | 1.000 |" in text
+    assert "2 GT lights name no state" not in text and "1 GT lights name no state (generic labels): 1 of them found" in text
+    assert "P / R / F1 / mAP of the families" not in render(results())

@@ -16,6 +16,7 @@ import numpy as np
 
 from tls_assist.evaluation.dataset import Sample
 from tls_assist.evaluation.metrics import ImageData, box_iou, match_image
+from tls_assist.types import LIGHT_STATES
 
 CONFUSION_IOU = 0.3
 CELL = 112  # px per crop on the sheet
@@ -40,16 +41,24 @@ class ErrorCase:
         return what, (f"on {self.overlaps}" if self.overlaps else "background") + f" {self.height_px:.0f}px"
 
 
+def family_classes(class_names: Sequence[str]) -> np.ndarray:
+    """Each class's family index (0 lights, 1 signs, with the generic labels), for matching by family."""
+    return np.array([0 if n in LIGHT_STATES or n == "traffic_light" else 1 for n in class_names], np.int64)
+
+
 def find_errors(images: Sequence[ImageData], class_names: Sequence[str], thresholds: Sequence[float],
-                min_height: float = 0.0) -> list[ErrorCase]:
+                min_height: float = 0.0, by_family: bool = False) -> list[ErrorCase]:
     """Misses and false alarms at IoU 0.5 of predictions above their class threshold, objects of at least
-    ``min_height`` px (GT height for misses, box height for false alarms)."""
+    ``min_height`` px (GT height for misses, box height for false alarms). ``by_family``: a prediction matches
+    any object of its family (for generic labels without states or types); captions keep the classes."""
     thr = np.asarray(thresholds, dtype=np.float64)
+    match_as = family_classes(class_names) if by_family else np.arange(len(class_names))
     cases: list[ErrorCase] = []
     for im in images:
         keep = im.pred_scores >= thr[im.pred_cls] if len(im.pred_cls) else np.zeros(0, bool)
         boxes, scores, cls = im.pred_boxes[keep], im.pred_scores[keep], im.pred_cls[keep]
-        pred_gt, gt_pred = match_image(im.gt_boxes, im.gt_cls, boxes, scores, cls, np.array([0.5]))
+        pred_gt, gt_pred = match_image(im.gt_boxes, match_as[im.gt_cls], boxes, scores, match_as[cls],
+                                       np.array([0.5]))
         for g in np.where(gt_pred[:, 0] < 0)[0]:
             box = im.gt_boxes[g]
             if box[3] - box[1] >= min_height:
@@ -110,10 +119,11 @@ def render_sheet(cases: Sequence[ErrorCase], images: dict[str, np.ndarray], titl
 
 def write_contact_sheets(out_dir: Path, stem: str, samples: Sequence[Sample], images: Sequence[ImageData],
                          class_names: Sequence[str], thresholds: Sequence[float], groups: dict[str, set[str]],
-                         min_height: float = 0.0) -> dict[str, Any]:
+                         min_height: float = 0.0, by_family: bool = False) -> dict[str, Any]:
     """``<stem>_<group>_misses.png`` and ``<stem>_<group>_false_alarms.png`` per class group (e.g. lights,
-    signs), largest objects first (those are the errors that matter most); returns the counts and files."""
-    cases = find_errors(images, class_names, thresholds, min_height)
+    signs), largest objects first (those are the errors that matter most); returns the counts and files.
+    ``by_family``: see :func:`find_errors`."""
+    cases = find_errors(images, class_names, thresholds, min_height, by_family)
     needed = {c.image for c in cases}
     pixels = {s.image_path.name: cv2.cvtColor(s.load()[0], cv2.COLOR_RGB2BGR)
               for s in samples if s.image_path.name in needed}

@@ -12,7 +12,9 @@
 * Optional sign origins: ``.../origins/<s>/x.txt`` with one token per label line (``icon``, ``gtsrb``, ``-``);
   when present, sign targets are checked per origin. (The dataset builder does not write these yet.)
 
-Class names map by NAME onto the model's classes (see :func:`map_classes`), never by id.
+Class names map by NAME onto the model's classes (see :func:`map_classes`), never by id; other datasets' usual
+names too (``CLASS_ALIASES``: COCO's ``stop sign``, ``speed_limit_30``), and the generic ``traffic_light`` /
+``traffic_sign`` of sets without states or sign types (the CARLA data pack's) are scored by family.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import numpy as np
 import yaml
 
 from tls_assist.errors import InputError
-from tls_assist.types import ALL_CLASSES
+from tls_assist.types import ALL_CLASSES, GENERIC_CLASSES
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
 
@@ -277,16 +279,36 @@ def load_dataset(data: str | Path, split: str = "val", names: Sequence[str] | No
     raise InputError(f"--data {data}: expected a data.yaml file or a folder of images and labels")
 
 
+#: Other datasets' names for tls-assist's classes (after :func:`normalise_name`): COCO's ``stop sign``, the
+#: usual spellings of the generic families (``types.GENERIC_CLASSES``).
+CLASS_ALIASES: dict[str, str] = {
+    "trafficlight": "traffic_light", "traffic_lights": "traffic_light", "light": "traffic_light",
+    "trafficsign": "traffic_sign", "traffic_signs": "traffic_sign", "sign": "traffic_sign",
+    "stop_sign": "stop", "yield_sign": "yield", "give_way": "yield",
+    "speed_limit_30": "speed_30", "speed_limit_60": "speed_60", "speed_limit_90": "speed_90",
+}
+
+
 @dataclass
 class ClassMap:
-    """Dataset class id -> model class index (-1 = not evaluated)."""
+    """Dataset class id -> evaluation class index (-1 = not evaluated). The evaluation classes are the model's,
+    then the generic families the dataset labels (``traffic_light``, ``traffic_sign``: ground truth only)."""
 
     to_model: np.ndarray
+    eval_classes: list[str]
     unmapped: dict[str, int]  # dataset names the model does not know -> number of boxes (dropped)
-    absent: list[str]  # model classes without any GT box
+    absent: list[str]  # model classes without any GT box (outside the generic families)
+    generic: dict[str, int] = field(default_factory=dict)  # generic family -> number of boxes
 
     def notes(self) -> list[str]:
         out = []
+        for name, n in self.generic.items():
+            what = "light state" if name == "traffic_light" else "sign type"
+            row = "light (any state)" if name == "traffic_light" else "sign (any type)"
+            out.append(f"{name} boxes name no {what} ({n} boxes): they are scored class-agnostically, in the "
+                       f"'{row}' rows, and stay out of the per-class rows"
+                       + (" and the state confusion; generic light boxes can include heads seen from the back "
+                          "or side, which the detector is built not to report" if name == "traffic_light" else ""))
         if self.unmapped:
             out.append("dataset classes the model does not know (their boxes are dropped, so detections on them "
                        "count as false positives): "
@@ -297,9 +319,21 @@ class ClassMap:
         return out
 
 
+def canonical_name(name: str) -> str:
+    """A dataset's class name as tls-assist calls it (``CLASS_ALIASES``), else unchanged."""
+    name = normalise_name(name)
+    return CLASS_ALIASES.get(name, name)
+
+
 def map_classes(dataset: EvalDataset, model_classes: Sequence[str]) -> ClassMap:
+    """Map the dataset's classes by name (aliases included) onto the model's, and its generic family labels onto
+    extra ground-truth-only classes after them."""
     model = [normalise_name(c) for c in model_classes]
-    to_model = np.array([model.index(n) if n in model else -1 for n in dataset.names], dtype=np.int64)
+    names = [canonical_name(n) for n in dataset.names]
+    generic = [g for g, members in GENERIC_CLASSES.items() if g in names and set(members) & set(model)]
+    eval_classes = list(model_classes) + generic
+    to_model = np.array([model.index(n) if n in model else len(model) + generic.index(n) if n in generic else -1
+                         for n in names], dtype=np.int64)
     counts = np.zeros(max(len(dataset.names), 1), np.int64)
     for s in dataset.samples:
         bad = (s.cls < 0) | (s.cls >= len(dataset.names))
@@ -309,8 +343,11 @@ def map_classes(dataset: EvalDataset, model_classes: Sequence[str]) -> ClassMap:
         counts += np.bincount(s.cls, minlength=len(counts))[: len(counts)]
     if len(dataset.names) and (to_model < 0).all():
         raise InputError(f"none of the dataset's classes ({', '.join(dataset.names)}) is a class of the model "
-                         f"({', '.join(model_classes)}); names are matched by name")
+                         f"({', '.join(model_classes)}) or a family of them ({', '.join(GENERIC_CLASSES)}); "
+                         "names are matched by name")
     unmapped = {n: int(counts[i]) for i, n in enumerate(dataset.names) if to_model[i] < 0}
     present = {int(to_model[i]) for i in range(len(dataset.names)) if to_model[i] >= 0 and counts[i] > 0}
-    absent = [c for i, c in enumerate(model_classes) if i not in present]
-    return ClassMap(to_model, unmapped, absent)
+    covered = {c for g in generic for c in GENERIC_CLASSES[g]}
+    absent = [c for i, c in enumerate(model_classes) if i not in present and normalise_name(c) not in covered]
+    boxes = {g: int(sum(counts[i] for i, n in enumerate(names) if n == g)) for g in generic}
+    return ClassMap(to_model, eval_classes, unmapped, absent, boxes)

@@ -26,6 +26,12 @@ Definitions
   class-agnostic matches at IoU 0.5 at the operating point: rows = GT state, columns = predicted state +
   ``missed``; an extra row ``(none)`` counts light predictions that matched no light. State accuracy =
   diagonal / matched lights.
+* **Sign detection** (class-agnostic) likewise merges the 5 sign classes into ``sign``: a stop sign read as
+  yield is a detected sign.
+* **Generic ground truth** (``types.GENERIC_CLASSES``: ``traffic_light`` / ``traffic_sign`` boxes that name no
+  state or type) joins only the class-agnostic views of its family; it is left out of the per-class rows, the
+  groups and the state confusion (counted there as ``without_state``). ``families`` pools the two
+  class-agnostic views (micro P/R/F1, mAP = mean of the two APs): the headline figures of such a dataset.
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from tls_assist.types import LIGHT_STATES, SIGN_CLASSES
+from tls_assist.types import GENERIC_CLASSES, LIGHT_STATES, SIGN_CLASSES
 
 IOU_THRESHOLDS: np.ndarray = np.round(np.linspace(0.5, 0.95, 10), 2)
 IOU_EPS = 1e-9  # IoU 0.6 passes the 0.60 threshold despite float rounding
@@ -49,6 +55,7 @@ SIZE_BUCKETS: tuple[tuple[str, float, float], ...] = (
     (">=25", 25.0, math.inf),
 )
 LIGHT = "light"
+SIGN = "sign"
 LIGHT_GE15 = "light >= 15 px"
 LIGHT_10_15 = "light 10-15 px"
 MISSED = "missed"
@@ -330,9 +337,13 @@ def evaluate(images: Sequence[ImageData], class_names: Sequence[str], conf_thr: 
         thr = np.asarray(conf_thr, dtype=np.float64)
     m = match_all(images, nc, thr)
     ap = ap_per_class(m.pred_tp, m.pred_score, m.pred_cls, m.gt_cls, nc, ap_method)
+    generic = {n: int((m.gt_cls == names.index(n)).sum()) for n in names if n in GENERIC_CLASSES}
+    model_names = [n for n in names if n not in generic]
 
     classes: dict[str, Any] = {}
     for c, name in enumerate(names):
+        if name in generic:
+            continue
         row = m.counts(m.gt_cls == c, m.pred_cls == c)
         has_gt = not math.isnan(ap[c, 0])
         row["ap50"] = float(ap[c, 0]) if has_gt else None
@@ -343,7 +354,7 @@ def evaluate(images: Sequence[ImageData], class_names: Sequence[str], conf_thr: 
         classes[name] = row
 
     groups: dict[str, Any] = {}
-    for gname, members in (("all", tuple(names)), *GROUPS.items()):
+    for gname, members in (("all", tuple(model_names)), *GROUPS.items()):
         idx = [names.index(n) for n in members if n in names]
         if not idx:
             continue
@@ -363,31 +374,44 @@ def evaluate(images: Sequence[ImageData], class_names: Sequence[str], conf_thr: 
             out[b] = {"gt": cr["gt"], "recall": cr["recall"], "pred": cr["pred"], "precision": cr["precision"]}
         return out
 
-    light_view = None
-    light_idx = [names.index(s) for s in LIGHT_STATES if s in names]
-    if light_idx:
+    def agnostic(members: Sequence[str], generic_name: str) -> tuple[Matched, dict[str, Any]] | tuple[None, None]:
+        """The family's classes (and its generic label) merged into one class and matched again."""
+        idx = [names.index(n) for n in (*members, generic_name) if n in names]
+        if not any(n in names for n in members):
+            return None, None
         remap = np.full(nc, -1, np.int64)
-        remap[light_idx] = 0
-        lm = match_all(images, nc, thr, remap)
-        lap = ap_per_class(lm.pred_tp, lm.pred_score, lm.pred_cls, lm.gt_cls, 1, ap_method)
-        light_view = lm.counts()
-        light_view["ap50"] = None if math.isnan(lap[0, 0]) else float(lap[0, 0])
-        light_view["ap50_95"] = None if math.isnan(lap[0, 0]) else float(lap[0].mean())
-        light_view["f1_max"], light_view["conf_at_f1_max"] = best_f1(lm, 0)
-        all_g, all_p = np.ones(len(lm.gt_cls), bool), np.ones(len(lm.pred_cls), bool)
-        buckets[LIGHT] = bucket_rows(lm, all_g, all_p)
+        remap[idx] = 0
+        fm = match_all(images, nc, thr, remap)
+        fap = ap_per_class(fm.pred_tp, fm.pred_score, fm.pred_cls, fm.gt_cls, 1, ap_method)
+        view = fm.counts()
+        view["ap50"] = None if math.isnan(fap[0, 0]) else float(fap[0, 0])
+        view["ap50_95"] = None if math.isnan(fap[0, 0]) else float(fap[0].mean())
+        view["f1_max"], view["conf_at_f1_max"] = best_f1(fm, 0)
+        return fm, view
+
+    lm, light_view = agnostic(LIGHT_STATES, "traffic_light")
+    if light_view is not None:
+        buckets[LIGHT] = bucket_rows(lm, np.ones(len(lm.gt_cls), bool), np.ones(len(lm.pred_cls), bool))
         light_view["confusion"] = state_confusion(lm, names)
+    sm, sign_view = agnostic(SIGN_CLASSES, "traffic_sign")
     sign_idx = [names.index(s) for s in SIGN_CLASSES if s in names]
     if sign_idx:
         buckets["signs"] = bucket_rows(m, np.isin(m.gt_cls, sign_idx), np.isin(m.pred_cls, sign_idx))
+    if sign_view is not None:
+        buckets[SIGN] = bucket_rows(sm, np.ones(len(sm.gt_cls), bool), np.ones(len(sm.pred_cls), bool))
     for c, name in enumerate(names):
-        buckets[name] = bucket_rows(m, m.gt_cls == c, m.pred_cls == c)
+        if name not in generic:
+            buckets[name] = bucket_rows(m, m.gt_cls == c, m.pred_cls == c)
+    views = [v for v in (light_view, sign_view) if v is not None]
+    families = _prf(*(sum(v[k] for v in views) for k in ("tp", "fp", "found", "gt")))
+    families["map50"] = _nanmean(v["ap50"] for v in views)
+    families["map50_95"] = _nanmean(v["ap50_95"] for v in views)
 
     origins = sorted({o for o in m.gt_origin.tolist() if o})
     by_origin: dict[str, Any] = {}
     for origin in origins:
         by_origin[origin] = {name: origin_counts(m, c, origin, min_height=0.0) for c, name in enumerate(names)
-                             if ((m.gt_cls == c) & (m.gt_origin == origin)).any()}
+                             if name not in generic and ((m.gt_cls == c) & (m.gt_origin == origin)).any()}
         if light_view is not None and (lm.gt_origin == origin).any():  # e.g. pasted real heads vs CARLA's own
             by_origin[origin][LIGHT] = origin_counts(lm, 0, origin, min_height=0.0)
             by_origin[origin][LIGHT_GE15] = origin_counts(lm, 0, origin, min_height=15.0)
@@ -400,6 +424,9 @@ def evaluate(images: Sequence[ImageData], class_names: Sequence[str], conf_thr: 
         "classes": classes,
         "groups": groups,
         "light_detection": light_view,
+        "sign_detection": sign_view,
+        "families": families,
+        "generic_gt": generic,
         "size_buckets": buckets,
         "sign_min20": sign_min_height(m, names, 20.0),
         "by_origin": by_origin,
@@ -408,12 +435,14 @@ def evaluate(images: Sequence[ImageData], class_names: Sequence[str], conf_thr: 
 
 
 def state_confusion(lm: Matched, names: Sequence[str]) -> dict[str, Any]:
-    """Light-state confusion of class-agnostic matches at IoU 0.5 (operating point)."""
+    """Light-state confusion of class-agnostic matches at IoU 0.5 (operating point); GT boxes without a state
+    (generic ``traffic_light`` labels) are counted apart, as ``without_state``."""
     states = [s for s in LIGHT_STATES if s in names]
     cols = states + [MISSED]
     matrix = {s: {c: 0 for c in cols} for s in states + [NO_GT]}
     found = lm.gt_found()
-    for g in range(len(lm.gt_cls)):
+    stated = np.array([names[o] in states for o in lm.gt_orig], bool)
+    for g in np.flatnonzero(stated):
         gs = names[lm.gt_orig[g]]
         if found[g]:
             matrix[gs][names[lm.pred_orig[lm.gt_pred[g]]]] += 1
@@ -426,7 +455,8 @@ def state_confusion(lm: Matched, names: Sequence[str]) -> dict[str, Any]:
     correct = sum(matrix[s][s] for s in states)
     return {"rows": states + [NO_GT], "cols": cols, "matrix": matrix, "matched": matched, "correct": correct,
             "state_accuracy": correct / matched if matched else None,
-            "matched_by_height": _confusion_by_height(lm, names, found)}
+            "matched_by_height": _confusion_by_height(lm, names, found & stated),
+            "without_state": {"gt": int((~stated).sum()), "found": int((found & ~stated).sum())}}
 
 
 def _confusion_by_height(lm: Matched, names: Sequence[str], found: np.ndarray) -> dict[str, Any]:
@@ -521,8 +551,11 @@ def check_targets(report: Mapping[str, Any], latency_median_ms: float | None = N
         out.append(_target("light_10_15_recall", "lights 10-15 px recall", lb["10-15"]["recall"], 0.80, ">=",
                            lb["10-15"]["gt"]))
         conf = report["light_detection"]["confusion"]
+        unstated = conf["without_state"]["gt"]
+        note = (f"{unstated} GT lights without a state left out" if unstated
+                else "all GT lights have a readable lamp (the dataset masks the rest)")
         out.append(_target("light_state_accuracy", "light state accuracy (matched)", conf["state_accuracy"], 0.97,
-                           ">=", conf["matched"], "all GT lights have a readable lamp (the dataset masks the rest)"))
+                           ">=", conf["matched"], note))
     if m is not None:
         names = list(report["classes"])
         origins = set(m.gt_origin.tolist()) - {""}

@@ -98,13 +98,14 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
     cmap = map_classes(dataset, classes)
     images, first, sizes, brightened = predict(detector, dataset, cmap.to_model, settings.max_det, settings.limit,
                                                settings.progress, settings.dark_below)
-    report = evaluate(images, classes, operating, settings.ap_method)
+    report = evaluate(images, cmap.eval_classes, operating, settings.ap_method)
     sheets = None
     if settings.contact_sheets:
         samples = dataset.samples[:settings.limit] if settings.limit else dataset.samples
-        groups = {"lights": set(LIGHT_STATES), "signs": set(SIGN_CLASSES)}
-        sheets = write_contact_sheets(Path(settings.contact_sheets), Path(model).stem, samples, images, classes,
-                                      [operating[c] for c in classes], groups)
+        groups = {"lights": {*LIGHT_STATES, "traffic_light"}, "signs": {*SIGN_CLASSES, "traffic_sign"}}
+        sheets = write_contact_sheets(Path(settings.contact_sheets), Path(model).stem, samples, images,
+                                      cmap.eval_classes, [operating.get(c, np.inf) for c in cmap.eval_classes],
+                                      groups, by_family=bool(cmap.generic))
 
     latency: dict[str, Any] = {"rows": [], "notes": []}
     if settings.latency_runs > 0:

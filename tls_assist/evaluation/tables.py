@@ -8,7 +8,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from tls_assist.benchmark.compute_floor import describe
 from tls_assist.detection.enlarge import MAX_ENLARGEMENT, SMALL_PX
 from tls_assist.evaluation.latency import PANORAMA_NAME
-from tls_assist.evaluation.metrics import LIGHT, LIGHT_10_15, LIGHT_GE15, SIZE_BUCKETS
+from tls_assist.evaluation.metrics import LIGHT, LIGHT_10_15, LIGHT_GE15, SIGN, SIZE_BUCKETS
 from tls_assist.types import LIGHT_STATES, SIGN_CLASSES
 
 
@@ -36,22 +36,32 @@ def _lat(model: Mapping[str, Any], inp: str, backend: str = "onnxruntime-cpu") -
     return f"{r['median_ms']:.1f} ({r['p95_ms']:.1f})"
 
 
+def by_family(results: Mapping[str, Any]) -> bool:
+    """True when the dataset labels families without states or types: its headline figures are the families'."""
+    return any(m["metrics"].get("generic_gt") for m in results["models"])
+
+
 def overall_table(results: Mapping[str, Any]) -> str:
     models = results["models"]
     native = sorted({r["input"] for m in models for r in m["latency"]["rows"] if r["input"] != PANORAMA_NAME})
-    header = ["model", "params (M)", "file (MB)", "imgsz", "P", "R", "F1", "mAP50", "mAP50-95", "lights mAP50",
-              "signs mAP50", "light det. R", "state acc.", "ORT CPU 720x1280 ms, median (p95)"]
+    families = by_family(results)
+    header = ["model", "params (M)", "file (MB)", "imgsz", "P", "R", "F1", "mAP50", "mAP50-95",
+              *(["lights (any state) AP50", "signs (any type) AP50"] if families else ["lights mAP50", "signs mAP50"]),
+              "light det. R", "sign det. R", "state acc.", "ORT CPU 720x1280 ms, median (p95)"]
     header += [f"ORT CPU {n} ms" for n in native]
     rows = []
     for m in models:
-        g = m["metrics"]["groups"]
-        a = g.get("all", {})
-        ld = m["metrics"].get("light_detection") or {}
+        met = m["metrics"]
+        g = met["groups"]
+        ld, sd = met.get("light_detection") or {}, met.get("sign_detection") or {}
+        a = met.get("families", {}) if families else g.get("all", {})
+        per_family = [ld.get("ap50"), sd.get("ap50")] if families else [g.get("lights", {}).get("map50"),
+                                                                         g.get("signs", {}).get("map50")]
         params = m["info"].get("params")
         row = [f"{m['name']} (`{m['model']}`)", None if params is None else params / 1e6, m["info"]["file_mb"],
                results["settings"]["imgsz"], a.get("precision"), a.get("recall"), a.get("f1"), a.get("map50"),
-               a.get("map50_95"), g.get("lights", {}).get("map50"), g.get("signs", {}).get("map50"),
-               ld.get("recall"), (ld.get("confusion") or {}).get("state_accuracy"), _lat(m, PANORAMA_NAME)]
+               a.get("map50_95"), *per_family, ld.get("recall"), sd.get("recall"),
+               (ld.get("confusion") or {}).get("state_accuracy"), _lat(m, PANORAMA_NAME)]
         row += [_lat(m, n) for n in native]
         rows.append(row)
     return table(header, rows)
@@ -65,11 +75,12 @@ def class_table(model: Mapping[str, Any]) -> str:
         best = "-" if r["f1_max"] is None else f"{r['f1_max']:.3f} ({r['conf_at_f1_max']:.2f})"
         rows.append([name, r["gt"], r["pred"], r["tp"], r["fp"], r["precision"], r["recall"], r["f1"], r["ap50"],
                      r["ap50_95"], r["conf"], best])
-    ld = met.get("light_detection")
-    if ld:
-        best = "-" if ld["f1_max"] is None else f"{ld['f1_max']:.3f} ({ld['conf_at_f1_max']:.2f})"
-        rows.append([f"**{LIGHT} (any state)**", ld["gt"], ld["pred"], ld["tp"], ld["fp"], ld["precision"],
-                     ld["recall"], ld["f1"], ld["ap50"], ld["ap50_95"], "per state", best])
+    for key, view in (("light_detection", LIGHT), ("sign_detection", SIGN)):
+        v = met.get(key)
+        if v:
+            best = "-" if v["f1_max"] is None else f"{v['f1_max']:.3f} ({v['conf_at_f1_max']:.2f})"
+            rows.append([f"**{VIEW_LABELS[view]}**", v["gt"], v["pred"], v["tp"], v["fp"], v["precision"],
+                         v["recall"], v["f1"], v["ap50"], v["ap50_95"], "per class", best])
     for gname, g in met["groups"].items():
         rows.append([f"**{gname}** ({g['classes_with_gt']} cl. with GT)", g["gt"], g["pred"], g["tp"], g["fp"],
                      g["precision"], g["recall"], g["f1"], g["map50"], g["map50_95"], "", ""])
@@ -78,7 +89,7 @@ def class_table(model: Mapping[str, Any]) -> str:
 
 #: How the class-agnostic light views read in the tables.
 VIEW_LABELS = {LIGHT: f"{LIGHT} (any state)", LIGHT_GE15: f"{LIGHT} (any state) >= 15 px",
-               LIGHT_10_15: f"{LIGHT} (any state) 10-15 px"}
+               LIGHT_10_15: f"{LIGHT} (any state) 10-15 px", SIGN: f"{SIGN} (any type)"}
 
 
 def _cell(value: float | None, n: int) -> str:
@@ -89,7 +100,7 @@ def bucket_table(model: Mapping[str, Any]) -> str:
     buckets = model["metrics"]["size_buckets"]
     names = [b for b, _, _ in SIZE_BUCKETS]
     header = ["view"] + [f"R {b}" for b in names] + [f"P {b}" for b in names]
-    order = [LIGHT, *LIGHT_STATES, "signs", *SIGN_CLASSES]
+    order = [LIGHT, *LIGHT_STATES, SIGN, "signs", *SIGN_CLASSES]
     rows = []
     for view in [v for v in order if v in buckets] + [v for v in buckets if v not in order]:
         b = buckets[view]
@@ -111,8 +122,11 @@ def confusion_table(model: Mapping[str, Any]) -> str:
     out = table(["GT \\ predicted"] + conf["cols"], rows)
     by_h = conf["matched_by_height"]
     acc = ", ".join(f"{b}: {fmt(v['state_accuracy'])} ({v['matched']})" for b, v in by_h.items())
+    unstated = conf.get("without_state") or {}
+    apart = (f"\n\n{unstated['gt']} GT lights name no state (generic labels): {unstated['found']} of them found, "
+             "left out of the matrix" if unstated.get("gt") else "")
     return (f"{out}\n\nState accuracy of matched lights: {fmt(conf['state_accuracy'])} "
-            f"({conf['correct']}/{conf['matched']}); by GT height: {acc}")
+            f"({conf['correct']}/{conf['matched']}); by GT height: {acc}{apart}")
 
 
 def origin_table(model: Mapping[str, Any]) -> str:
@@ -170,6 +184,8 @@ def render(results: Mapping[str, Any]) -> str:
             "* onnxruntime's graph optimisations off: an int8 model computes as on a CPU with int8 dot products "
             "(VNNI, AMX), up to rounding; latency not measured"]),
         "### Models (Table I)",
+        *(["P / R / F1 / mAP of the families (light, sign: any state or type), as the dataset's labels name "
+           "no state or type"] if by_family(results) else []),
         overall_table(results),
     ]
     for m in results["models"]:
