@@ -38,6 +38,8 @@ GTSRB_CLASSES: tuple[str, ...] = ("stop", "yield", "speed_30", "speed_60")
 #: Sign heights in pixels of the 640x380 frame.
 MIN_H = 8
 MAX_H = 80
+#: A CARLA sign (origin ``carla``, :mod:`carla_signs`) is pasted at most this many times its own height.
+CARLA_MAX_ZOOM = 2.0
 
 
 @dataclass(frozen=True)
@@ -48,7 +50,7 @@ class PasteSource:
     cls: str
     patch: np.ndarray  # uint8 HxWx4 (alpha 255 = opaque)
     roi: tuple[int, int, int, int]
-    origin: str  # "icon", "gtsrb" or "tl_real"
+    origin: str  # "icon", "gtsrb", "carla" (CARLA's own signs) or "tl_real"
     track: str = ""
 
 
@@ -101,12 +103,12 @@ def load_gtsrb(gtsrb_dir: str | Path, keys: set | None = None) -> list[PasteSour
             continue
         h, w = im.shape[:2]
         roi = (int(r["roi_x1"]), int(r["roi_y1"]), min(w, int(r["roi_x2"]) + 1), min(h, int(r["roi_y2"]) + 1))
-        alpha = _feather_alpha(h, w, roi)
+        alpha = feather_alpha(h, w, roi)
         out.append(PasteSource(r["cls"], np.dstack([im, alpha]), roi, "gtsrb", r["track"]))
     return out
 
 
-def _feather_alpha(h: int, w: int, roi: Sequence[int]) -> np.ndarray:
+def feather_alpha(h: int, w: int, roi: Sequence[int]) -> np.ndarray:
     """Opaque over the ROI, fading out towards the crop border (so the photo border blends in)."""
     x1, y1, x2, y2 = roi
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
@@ -215,6 +217,8 @@ def _jitter_patch(src: PasteSource, target_h: float, rng: np.random.Generator) -
     # Brightness / contrast / per-channel colour jitter.
     if src.origin in ("gtsrb", "tl_real"):  # real photos are often dark already: mostly brighten, stretch contrast
         bgr = (bgr - bgr.mean()) * rng.uniform(1.0, 1.5) + bgr.mean() + rng.uniform(-10, 45)
+    elif src.origin == "carla":  # CARLA's own render, in the frames' light already: a mild change only
+        bgr = (bgr - bgr.mean()) * rng.uniform(0.85, 1.15) + bgr.mean() + rng.uniform(-20, 20)
     else:
         bgr = (bgr - 128) * rng.uniform(0.7, 1.2) + 128 + rng.uniform(-40, 30)
     bgr *= rng.uniform(0.88, 1.12, size=3)
@@ -285,10 +289,12 @@ def overlaps(box: Sequence[float], others: Sequence[Sequence[float]], margin: fl
 
 
 def compose_frame(frame_bgr: np.ndarray, sources: Sequence[PasteSource], rng: np.random.Generator, n_signs: int,
-                  avoid: Sequence[Sequence[float]] = (), icon_p: float = 0.4, lights: bool = False
-                  ) -> tuple[np.ndarray, list[Placed]]:
+                  avoid: Sequence[Sequence[float]] = (), icon_p: float = 0.4, lights: bool = False,
+                  carla_p: float = 0.0) -> tuple[np.ndarray, list[Placed]]:
     """Paste ``n_signs`` signs (``lights``: traffic-light heads) into a copy of the frame, avoiding the ``avoid``
-    boxes (existing objects). ``icon_p`` is the share of icon sources where both kinds exist for a class."""
+    boxes (existing objects). ``icon_p`` is the share of icon sources where both kinds exist for a class;
+    ``carla_p`` the share of CARLA's own signs (origin ``carla``) where a class has them (0: never, and the
+    draws stay those of a build without them)."""
     out = frame_bgr.copy()
     H, W = out.shape[:2]
     by_cls: dict[str, dict[str, list[PasteSource]]] = {}
@@ -301,10 +307,12 @@ def compose_frame(frame_bgr: np.ndarray, sources: Sequence[PasteSource], rng: np
         for _attempt in range(6):
             cls = classes[int(rng.integers(len(classes)))]
             kinds = by_cls[cls]
-            if "icon" in kinds and "gtsrb" in kinds:
+            if "carla" in kinds and carla_p and rng.random() < carla_p:
+                kind = "carla"
+            elif "icon" in kinds and "gtsrb" in kinds:
                 kind = "icon" if rng.random() < icon_p else "gtsrb"
             else:
-                kind = next(iter(kinds))
+                kind = next((k for k in kinds if k != "carla"), "carla")
             pool = kinds[kind]
             src = pool[int(rng.integers(len(pool)))]
             if lights:
@@ -312,6 +320,8 @@ def compose_frame(frame_bgr: np.ndarray, sources: Sequence[PasteSource], rng: np
                 cx, cy = sample_light_place(rng, W, H, h)
             else:
                 h = sample_height(rng)
+                if src.origin == "carla":  # a CARLA sign has few pixels: enlarged further, it is only a blur
+                    h = min(h, CARLA_MAX_ZOOM * (src.roi[3] - src.roi[1]))
                 cx, cy = sample_place(rng, W, H, h)
             est_w = h * (src.roi[2] - src.roi[0]) / (src.roi[3] - src.roi[1])
             est = (cx - est_w / 2 - 2, cy - h / 2 - 2, cx + est_w / 2 + 2, cy + h / 2 + 2 + 2 * h)

@@ -15,7 +15,9 @@ Rules
   Icons are used in both (there is only one icon per class; speed_90 comes only from its icon).
 * CARLA ``traffic_light`` boxes get a state from :mod:`tls_assist.training.lamp_state`; boxes without a
   readable lit lamp are *masked out* of the image (neither positive nor negative). CARLA's own generic
-  ``traffic_sign`` boxes carry no type, so they are masked as well. Vehicles etc. stay as background.
+  ``traffic_sign`` boxes carry no type, so they are masked as well, except (``carla_sign_types``) in the
+  training towns those typed by eye (:mod:`carla_signs`); ``carla_sign_paste_p`` pastes those too. The held-out
+  town's typed signs make a set of their own (``data_val_carla_signs.yaml``). Vehicles etc. stay as background.
 * Frames without lights or signs are kept as negatives.
 * Optionally (``real_lights_per_frame``) real traffic-light heads (``tl_crops``, the package's train split) are
   pasted above the road of training composites; the package's test split goes into the held-out
@@ -46,7 +48,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from tls_assist.training import compose, lamp_state, negatives, relight
+from tls_assist.training import carla_signs, compose, lamp_state, negatives, relight
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
 CLASS_ID = {c: i for i, c in enumerate(ALL_CLASSES)}
@@ -103,6 +105,10 @@ class DatasetConfig:
     windows_per_frame: tuple = ()
     # chance that a CARLA red / green head of a training composite is relit as yellow (``relight``); 0 = none
     yellow_relight_p: float = 0.0
+    # CARLA's own signs typed by eye (``carla_signs``): positives in the training frames instead of masked
+    carla_sign_types: bool = False
+    # share of the pasted speed-limit signs cut from those CARLA signs instead of an icon or a GTSRB crop; 0 = none
+    carla_sign_paste_p: float = 0.0
     gtsrb_val_fraction: float = 0.2
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
@@ -169,17 +175,23 @@ def carla_boxes(image_bgr: np.ndarray, label_path: Path) -> list[tuple[int, int,
     return out
 
 
-def load_carla_frame(images_dir: Path, labels_dir: Path, stem: str, stats: Counter | None = None) -> Frame:
-    """Read one CARLA frame, derive light states, mask ignored lights and untyped signs."""
+def load_carla_frame(images_dir: Path, labels_dir: Path, stem: str, stats: Counter | None = None,
+                     sign_types: dict[tuple[str, int], str] | None = None) -> Frame:
+    """Read one CARLA frame, derive light states, mask ignored lights and the signs ``sign_types`` (see
+    :mod:`carla_signs`) does not type (all of them without it)."""
     im = cv2.imread(str(images_dir / f"{stem}.jpg"), cv2.IMREAD_COLOR)
     if im is None:
         raise FileNotFoundError(images_dir / f"{stem}.jpg")
     boxes, ignore = [], []
-    for _, cls, b, st in carla_boxes(im, labels_dir / f"{stem}.txt"):
+    for index, cls, b, st in carla_boxes(im, labels_dir / f"{stem}.txt"):
         if cls == CARLA_TRAFFIC_SIGN:
-            ignore.append(b)
+            sign = (sign_types or {}).get((stem, index))
+            if sign is None:
+                ignore.append(b)
+            else:
+                boxes.append((sign, tuple(float(v) for v in b)))
             if stats is not None:
-                stats["carla_sign_masked"] += 1
+                stats["carla_sign_masked" if sign is None else "carla_sign_typed"] += 1
             continue
         if stats is not None:
             stats[f"light_{st}"] += 1
@@ -284,6 +296,10 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
         "train": icons + compose.load_gtsrb(root / "gtsrb_crops", tracks["train"]),
         "val": icons + compose.load_gtsrb(root / "gtsrb_crops", tracks["val"]),
     }
+    train_towns = sorted({s.split("_")[0] for s in list_carla(root)} - set(VAL_TOWNS))
+    if cfg.carla_sign_paste_p:
+        sources["train"] += carla_signs.carla_sign_sources(cdir, train_towns)
+    train_sign_types = carla_signs.sign_types() if cfg.carla_sign_types else None
 
     real_lights = compose.load_real_lights(root / "tl_crops", "train") if cfg.real_lights_per_frame else []
     light_rng = np.random.default_rng(cfg.seed + REAL_LIGHT_SEED_OFFSET)
@@ -318,9 +334,9 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
 
     for stem in stems:
         fstats: Counter = Counter()
-        fr = load_carla_frame(cdir / "images", cdir / "labels", stem, fstats)
+        is_val = stem.split("_")[0] in VAL_TOWNS
+        fr = load_carla_frame(cdir / "images", cdir / "labels", stem, fstats, None if is_val else train_sign_types)
         light_stats.update(fstats)
-        is_val = fr.town in VAL_TOWNS
         light_stats_by_split["val" if is_val else "train"].update(fstats)
         H, W = fr.image.shape[:2]
         avoid = [b for _, b in fr.boxes]
@@ -349,7 +365,8 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
                 origin_counts["train"]["relit_yellow"] += sum(
                     1 for (a, _), (b, _) in zip(fr.boxes, frame_boxes) if a != b)
             n = int(rng.choice(cfg.signs_per_frame))
-            img, placed = compose.compose_frame(frame_image, sources["train"], rng, n, avoid)
+            img, placed = compose.compose_frame(frame_image, sources["train"], rng, n, avoid,
+                                                carla_p=cfg.carla_sign_paste_p)
             if real_lights:
                 n_lights = int(light_rng.choice(cfg.real_lights_per_frame))
                 img, heads = compose.compose_frame(img, real_lights, light_rng, n_lights,
@@ -385,7 +402,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
     train_stems = [s for s in stems if not s.startswith(VAL_TOWNS)]
     for i in range(cfg.negative_tiles if train_stems else 0):
         stem = train_stems[int(rng.integers(len(train_stems)))]
-        fr = load_carla_frame(cdir / "images", cdir / "labels", stem)
+        fr = load_carla_frame(cdir / "images", cdir / "labels", stem, sign_types=train_sign_types)
         H, W = fr.image.shape[:2]
         t, tb = cut_tile(fr.image, fr.boxes, _random_window(rng, W, H, cfg.tile), cfg.tile, cfg.min_visible,
                          cfg.min_box_px)
@@ -400,6 +417,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
                                     ("light_red", "light_yellow", "light_green", "light_off", "light_None")},
         "light_states_by_split": {s: dict(c) for s, c in light_stats_by_split.items()},
         "carla_signs_masked": light_stats.get("carla_sign_masked", 0),
+        "carla_signs_typed": light_stats.get("carla_sign_typed", 0),
         "sign_origins": {s: dict(c) for s, c in origin_counts.items() if c},
         "gtsrb_tracks": {s: len(v) for s, v in tracks.items()},
         "gtsrb_val_tracks": sorted(f"{c}/{t}" for c, t in tracks["val"]),

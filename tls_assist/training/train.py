@@ -312,8 +312,8 @@ def evaluate(weights: Path, run_dir: Path, imgsz: int, tile_imgsz: int, threads:
             ("val_tiles", ds / "data.yaml", tile_imgsz, "val_tiles")]
     for origin in VAL_ORIGINS:  # pasted objects of one origin only (built by val_sets.build_val_variant)
         if (ds / f"data_val_{origin}.yaml").exists():
-            what = "lights" if origin == "tl_real" else "signs"
-            sets.append((f"val_full_frames_{origin}_{what}", ds / f"data_val_{origin}.yaml", imgsz, f"val_{origin}"))
+            what = {"tl_real": "_lights", "carla_signs": ""}.get(origin, "_signs")
+            sets.append((f"val_full_frames_{origin}{what}", ds / f"data_val_{origin}.yaml", imgsz, f"val_{origin}"))
     # the same full frames upscaled 1.6x (imgsz 1024): objects about as large as in a 1200x900 LMDrive frame
     sets.append(("val_full_frames_at_1024", ds / "data_full.yaml", int(round(imgsz * 1.6 / 32)) * 32, "val"))
     for key, data, sz, split in sets:

@@ -2,7 +2,8 @@
 ``labels/<split>`` (and ``origins/<split>``) folder beside ``images/val`` with its own ``data_<split>.yaml``:
 
 * ``val_<origin>``: every Town02 frame with pasted objects of one origin only (held-out GTSRB tracks, icons, or
-  the real heads of the ``tl_crops`` test split), so that each is scored apart;
+  the real heads of the ``tl_crops`` test split), so that each is scored apart; ``val_carla_signs``: the frames
+  as they are, with nothing pasted and CARLA's own signs typed by eye as ground truth (:mod:`carla_signs`);
 * ``val_x<scale>`` / ``val_tl_real_x<scale>``: the held-out frames, and those with the real heads, resized (small
   objects the full-size frames hardly hold);
 * ``val_pairs`` / ``val_pairs_tl_real`` / ``val_pairs_x<scale>``: those frames two by two side by side (a panorama's width with every
@@ -21,10 +22,10 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from tls_assist.training import compose
+from tls_assist.training import carla_signs, compose
 from tls_assist.training.dataset import (VAL_TOWNS, DatasetConfig, list_carla, load_carla_frame, write_data_yaml,
                                          write_origins, yolo_lines)
-from tls_assist.types import ALL_CLASSES
+from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
 #: Sizes of the resized held-out sets :func:`build_val_variants` writes by default.
 VAL_SCALES = (0.5,)
@@ -49,7 +50,9 @@ def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: boo
 
 
 #: The pasted-object origins of the held-out sets :func:`build_val_variant` writes.
-VAL_ORIGINS = ("gtsrb", "icon", "tl_real")
+VAL_ORIGINS = ("gtsrb", "icon", "tl_real", "carla_signs")
+#: Origin token of CARLA's own (typed) signs in the ``val_carla_signs`` set.
+CARLA_SIGN_ORIGIN = "carla_sign"
 #: Real heads per held-out frame of the ``tl_real`` set (the 297 test-split heads over Town02's 184 frames).
 VAL_REAL_LIGHTS_PER_FRAME = (1, 1, 2, 2, 3)
 
@@ -58,7 +61,8 @@ def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None
     """Extra held-out set inside an existing dataset: all Town02 frames (their derived light labels) with
     pasted objects only from ``origin``: signs ("gtsrb" = held-out GTSRB tracks, "icon" = icons) or real
     traffic-light heads ("tl_real" = the tl_crops package's test split; no signs; an ``origins`` file per frame
-    tells them from the CARLA heads, so the evaluation scores them apart). Written as ``images/val_<origin>``,
+    tells them from the CARLA heads, so the evaluation scores them apart); "carla_signs": nothing pasted, CARLA's
+    own signs typed by eye unmasked as ground truth (origin ``carla_sign``). Written as ``images/val_<origin>``,
     ``labels/val_<origin>`` and ``data_val_<origin>.yaml``; seeded separately (seed + 1000) so the main
     dataset is unchanged."""
     cfg = cfg or DatasetConfig()
@@ -81,21 +85,30 @@ def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None
         sources = compose.load_icons(root / "icons")
     elif origin == "tl_real":
         sources = compose.load_real_lights(root / "tl_crops", "test")
+    elif origin == "carla_signs":
+        sources = []
     else:
         raise ValueError(f"unknown origin {origin!r}")
     counts: Counter = Counter()
     n_img = 0
     lights = origin == "tl_real"
+    types = carla_signs.sign_types() if origin == "carla_signs" else None
     for stem in [s for s in list_carla(root) if s.startswith(VAL_TOWNS)]:
-        fr = load_carla_frame(cdir / "images", cdir / "labels", stem)
-        n = int(rng.choice(VAL_REAL_LIGHTS_PER_FRAME if lights else cfg.signs_per_frame))
-        img, placed = compose.compose_frame(fr.image, sources, rng, n, [b for _, b in fr.boxes], lights=lights)
+        fr = load_carla_frame(cdir / "images", cdir / "labels", stem, sign_types=types)
+        placed: list = []
+        img = fr.image
+        if sources:
+            n = int(rng.choice(VAL_REAL_LIGHTS_PER_FRAME if lights else cfg.signs_per_frame))
+            img, placed = compose.compose_frame(fr.image, sources, rng, n, [b for _, b in fr.boxes], lights=lights)
         boxes = fr.boxes + [(p.cls, p.box) for p in placed]
         cv2.imwrite(str(ds_dir / "images" / split / f"{stem}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
         (ds_dir / "labels" / split / f"{stem}.txt").write_text(yolo_lines(boxes, img.shape[1], img.shape[0]))
         if lights:
             write_origins(ds_dir / "origins" / split / f"{stem}.txt",
                           ["carla"] * len(fr.boxes) + [p.origin for p in placed])
+        elif types is not None:  # CARLA's own signs apart from its lights, so no pasted-sign target reads them
+            write_origins(ds_dir / "origins" / split / f"{stem}.txt",
+                          [CARLA_SIGN_ORIGIN if c not in LIGHT_STATES else "carla" for c, _ in boxes])
         n_img += 1
         counts.update(c for c, _ in boxes)
     write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
