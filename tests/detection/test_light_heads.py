@@ -118,8 +118,11 @@ def test_at_most_max_completions_lamps_a_frame_are_tried_the_surest_first():
 
 @needs_data
 def test_the_shipped_pipeline_tells_the_agent_of_the_held_out_amber_light():
-    """End to end, shipped config: the frame's only light is the amber head above; without head completion the
-    frame had no light at all (the lamp's bloom was background to the light classifier)."""
+    """End to end, shipped config: the frame's only light is the amber head above. The stage-7 detector boxed
+    only the lamp's bloom (background to the light classifier), so the frame had no light until head completion
+    (the unit test above keeps that case); the stage-8 detector boxes head and bloom together, which the
+    classifier reads as yellow. Either way the agent is
+    told of the amber light and of no speed limit (the round lamp was once also proposed as a 30 sign)."""
     from tls_assist.config import load_config
     from tls_assist.pipeline import Pipeline
 
@@ -128,10 +131,10 @@ def test_the_shipped_pipeline_tells_the_agent_of_the_held_out_amber_light():
     result = Pipeline(load_config()).step(image)
     assert result.error is None and result.light_raw == "yellow"
     assert "yellow" in result.light_message.lower() or "amber" in result.light_message.lower()
-    assert any("completed to its head" in r for r in result.reasons)
-    # the detector also proposed the round amber lamp as a sign, which the sign classifier read as a 30 limit
+    [light] = [d for d in result.detections if d.is_light]
+    x1, y1, x2, y2 = light.box
+    assert x1 <= 376 <= x2 and y1 <= 171.5 <= y2  # on the labelled head (its centre)
     assert not any(d.cls.startswith("speed") for d in result.detections)
-    assert any("dropped: the lamp of the yellow head" in r for r in result.reasons)
 
 
 @pytest.mark.parametrize("conf, completed", [(0.05, False), (0.07, True)])  # the pipeline proposes down to 0.0625
@@ -172,17 +175,30 @@ ELSEWHERE = (300, 100, 312, 112)
     ([Detection("red", 0.64, LAMP)], HeadReader(MIDDLE_HEAD), FLOORS, [ELSEWHERE]),
     # no head completed (the classifier unsure of every head): the sign stays
     ([Detection("red", 0.64, LAMP)], HeadReader(MIDDLE_HEAD, prob=0.6), FLOORS, [LAMP, ELSEWHERE]),
-    # a light read from its own box is no proof against the sign (a red head's box around a sign on its pole)
+    # a light read from its own box at under SURE_HEAD_CONF is no proof against the sign (a red head's box around
+    # a sign on its pole): sqrt(0.64 x 0.95) = 0.78
     ([Detection("yellow", 0.64, MIDDLE_HEAD)], HeadReader(MIDDLE_HEAD), FLOORS, [LAMP, ELSEWHERE]),
+    # one read at sqrt(0.9 x 0.95) = 0.92, surer than the sign (sqrt(0.5 x 0.9) = 0.67), is: its lamp is no sign
+    ([Detection("yellow", 0.9, MIDDLE_HEAD)], HeadReader(MIDDLE_HEAD), FLOORS, [ELSEWHERE]),
+    # a sure red one is not (a photo's red rim, a stop sign on its pole boxed as a red head)
+    ([Detection("red", 0.9, MIDDLE_HEAD)], HeadReader(MIDDLE_HEAD, state="red"), FLOORS, [LAMP, ELSEWHERE]),
     # a completed head too weak to be reported at the operating threshold proves nothing either
     ([Detection("red", 0.07, LAMP)], HeadReader(MIDDLE_HEAD, prob=0.8), FLOORS, [LAMP, ELSEWHERE]),
 ])
-def test_signs_on_the_lamp_of_a_completed_head_are_dropped(lights, reader, floors, signs_left):
+def test_signs_on_the_lamp_of_a_completed_or_sure_head_are_dropped(lights, reader, floors, signs_left):
     signs = [Detection("stop", 0.5, LAMP), Detection("stop", 0.5, ELSEWHERE)]
     two = TwoStageDetector(FixedDetector(lights + signs), [SignReader(), reader], floors)
     got, notes = two.detect_explained(np.zeros((380, 640, 3), np.uint8))
     assert sorted(d.box for d in got if d.cls == "speed_30") == sorted(signs_left)
     assert any("dropped: the lamp of the" in n for n in notes) == (len(signs_left) == 1)
+
+
+def test_a_sign_surer_than_the_head_around_it_stays():
+    """A sure head does not take a sign surer than itself (a sign on its pole boxed with a head)."""
+    two = TwoStageDetector(FixedDetector([Detection("yellow", 0.9, MIDDLE_HEAD), Detection("stop", 0.99, LAMP)]),
+                           [SignReader(), HeadReader(MIDDLE_HEAD, prob=0.75)], FLOORS)
+    got = two.detect(np.zeros((380, 640, 3), np.uint8))  # head sqrt(0.9 x 0.75) = 0.82, sign sqrt(0.99 x 0.9) = 0.94
+    assert {d.cls for d in got} == {"yellow", "speed_30"}
 
 
 def test_an_evaluation_at_a_low_floor_drops_the_lamp_signs_the_pipeline_drops():

@@ -89,13 +89,14 @@ GTSRB = Path(default_data_root()) / "gtsrb_crops"
 
 @pytest.mark.skipif(not GTSRB.is_dir(), reason="no GTSRB pack")
 def test_a_dark_real_yield_sign_is_read_once_brightened():
-    """A crop of a held-out GTSRB track (never trained on), shot in shade: the detector finds nothing in it as
-    it is, and the yield sign once it is brightened."""
+    """A crop of a held-out GTSRB track (never trained on), shot in shade: the stage-7 detector found nothing in
+    it as it is, the stage-8 one a yield at 0.46; brightened, both read the yield surely (0.85)."""
     from tls_assist.pipeline import Pipeline
 
     image = cv2.cvtColor(cv2.imread(str(GTSRB / "yield" / "00064_00012.png")), cv2.COLOR_BGR2RGB)
     assert luminance_p99(image) < 100
     as_is = Pipeline(load_config(None, {"preprocessing.dark_below": 0, "lights.validation": False})).step(image)
     brightened = Pipeline(load_config(None, {"lights.validation": False})).step(image)
-    assert as_is.sign == "none"
     assert brightened.sign == "yield" and any("underexposed" in r for r in brightened.reasons)
+    sure = max(d.conf for d in brightened.detections if d.cls == "yield")
+    assert as_is.sign == "none" or max(d.conf for d in as_is.detections if d.cls == "yield") < sure - 0.2

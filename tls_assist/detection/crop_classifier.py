@@ -117,7 +117,8 @@ class TwoStageDetector:
         for classifier in self.classifiers:
             found, completed = self._refine(image, found, classifier, notes)
             heads += completed
-        found = _without_lamp_signs(found, heads, notes)
+        sure = [d for d in found if d.cls == "yellow" and d.conf >= SURE_HEAD_CONF and d not in heads]
+        found = _without_lamp_signs(found, heads, sure, notes)
         return [d for d in found if d.conf >= self._pass_floor.get(d.cls, 0.0)], notes
 
     def _refine(self, image: np.ndarray, found: list[Detection], classifier: CropClassifier,
@@ -187,20 +188,28 @@ def _complete_heads(image: np.ndarray, family: list[Detection], probs: np.ndarra
     return family, probs, completed
 
 
-def _without_lamp_signs(found: list[Detection], heads: Sequence[Detection], notes: list[str]) -> list[Detection]:
-    """``found`` less the signs lying inside a completed head (``SAME_OBJECT_INSIDE``): the detector proposed
-    the head's lamp as a sign too (a round amber lamp read as a speed limit), and the light classifier, seeing
-    the whole head, is sure it is a light."""
-    if not heads:
+def _without_lamp_signs(found: list[Detection], heads: Sequence[Detection], sure: Sequence[Detection],
+                        notes: list[str]) -> list[Detection]:
+    """``found`` less the signs lying inside (``SAME_OBJECT_INSIDE``) a completed head, or a yellow head reported
+    at ``SURE_HEAD_CONF`` or more and surer than the sign (``sure``): the detector proposed the head's lamp as a
+    sign too (a round amber lamp read as a speed limit), and the light classifier, seeing the whole head, is
+    sure it is a light. A red or green box around a sign, or a less sure one, can be the sign on its pole (or a
+    photo's red rim) boxed as a head, so it proves nothing (measured with the stage-8 detector: the rule over
+    all lights and over yellow ones dropped the same signs on the held-out sets)."""
+    if not heads and not sure:
         return found
     kept = []
     for d in found:
-        on = [h for h in heads if inside_share(d.box, h.box) >= SAME_OBJECT_INSIDE] if d.cls in SIGN_CLASSES else []
+        on = []
+        if d.cls in SIGN_CLASSES:
+            on = [(h, "completed around it") for h in heads if inside_share(d.box, h.box) >= SAME_OBJECT_INSIDE]
+            on += [(h, f"reported at {h.conf:.2f}") for h in sure
+                   if h.conf > d.conf and inside_share(d.box, h.box) >= SAME_OBJECT_INSIDE]
         if not on:
             kept.append(d)
         else:
-            notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} dropped: the lamp of the {on[0].cls} head "
-                         f"completed around it")
+            head, why = on[0]
+            notes.append(f"{d.cls} {d.conf:.2f} at x={d.box[0]:.0f} dropped: the lamp of the {head.cls} head {why}")
     return kept
 
 
@@ -215,6 +224,9 @@ def proposal_thresholds(thresholds: Mapping[str, float], classifiers: Sequence[C
 #: share of the smaller of two boxes of one class inside the larger above which they are one object, whatever
 #: their IoU: a lamp-only box inside its head's box, or a loose box around a head (IoU < 0.5 with the tight one)
 SAME_OBJECT_INSIDE = 0.8
+#: A yellow head reported at this confidence or more (sqrt of detector x classifier) takes the sign boxed on its
+#: lamp with it (see :func:`_without_lamp_signs`).
+SURE_HEAD_CONF = 0.8
 
 
 def _same_object(a: Sequence[float], b: Sequence[float], nms_iou: float) -> bool:
