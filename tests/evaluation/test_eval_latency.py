@@ -56,4 +56,5 @@ def test_a_compute_floor_that_fails_leaves_the_timing_and_says_why(monkeypatch):
                                   warmup=0, backends=["onnxruntime-cpu"])
     (row,) = out["rows"]
     assert row["median_ms"] > 0 and "compute_floor" not in row
-    assert out["notes"] == ["compute floor not measured (1 threads): profiling is not available"]
+    # (a busy machine adds a note of its own on the timing)
+    assert "compute floor not measured (1 threads): profiling is not available" in out["notes"]
