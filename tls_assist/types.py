@@ -25,8 +25,9 @@ GENERIC_CLASSES: dict[str, tuple[str, ...]] = {"traffic_light": LIGHT_STATES, "t
 
 
 def family(cls: str) -> str:
-    """``"lights"`` for a light state, ``"signs"`` for a sign class."""
-    return "lights" if cls in LIGHT_STATES else "signs"
+    """``"lights"`` for a light state (or the generic ``traffic_light``), ``"signs"`` for a sign class (or the
+    generic ``traffic_sign``)."""
+    return "lights" if cls in LIGHT_STATES or GENERIC_CLASSES.get(cls) == LIGHT_STATES else "signs"
 
 
 #: Value of a light or sign field when nothing relevant was seen.

@@ -16,7 +16,7 @@ import numpy as np
 
 from tls_assist.evaluation.dataset import Sample
 from tls_assist.evaluation.metrics import ImageData, box_iou, match_image
-from tls_assist.types import LIGHT_STATES
+from tls_assist.types import family
 
 CONFUSION_IOU = 0.3
 CELL = 112  # px per crop on the sheet
@@ -42,8 +42,8 @@ class ErrorCase:
 
 
 def family_classes(class_names: Sequence[str]) -> np.ndarray:
-    """Each class's family index (0 lights, 1 signs, with the generic labels), for matching by family."""
-    return np.array([0 if n in LIGHT_STATES or n == "traffic_light" else 1 for n in class_names], np.int64)
+    """Each class's family index (0 lights, 1 signs, the generic labels with theirs), for matching by family."""
+    return np.array([0 if family(n) == "lights" else 1 for n in class_names], np.int64)
 
 
 def find_errors(images: Sequence[ImageData], class_names: Sequence[str], thresholds: Sequence[float],

@@ -16,7 +16,7 @@ from tls_assist.evaluation import latency as lat
 from tls_assist.evaluation.contact_sheet import write_contact_sheets
 from tls_assist.evaluation.dataset import EvalDataset, map_classes
 from tls_assist.evaluation.metrics import ImageData, check_targets, evaluate, json_ready
-from tls_assist.types import ALL_CLASSES, LIGHT_STATES, SIGN_CLASSES
+from tls_assist.types import ALL_CLASSES, family
 
 #: Ultralytics' validation settings: every box down to confidence 0.001, at most 300 per image.
 EVAL_MIN_CONF = 0.001
@@ -102,7 +102,7 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
     sheets = None
     if settings.contact_sheets:
         samples = dataset.samples[:settings.limit] if settings.limit else dataset.samples
-        groups = {"lights": {*LIGHT_STATES, "traffic_light"}, "signs": {*SIGN_CLASSES, "traffic_sign"}}
+        groups = {f: {c for c in cmap.eval_classes if family(c) == f} for f in ("lights", "signs")}
         sheets = write_contact_sheets(Path(settings.contact_sheets), Path(model).stem, samples, images,
                                       cmap.eval_classes, [operating.get(c, np.inf) for c in cmap.eval_classes],
                                       groups, by_family=bool(cmap.generic))
