@@ -374,11 +374,12 @@ def evaluate(images: Sequence[ImageData], class_names: Sequence[str], conf_thr: 
             out[b] = {"gt": cr["gt"], "recall": cr["recall"], "pred": cr["pred"], "precision": cr["precision"]}
         return out
 
-    def agnostic(members: Sequence[str], generic_name: str) -> tuple[Matched, dict[str, Any]] | tuple[None, None]:
+    def agnostic(members: Sequence[str]) -> tuple[Matched, dict[str, Any]] | tuple[None, None]:
         """The family's classes (and its generic label) merged into one class and matched again."""
-        idx = [names.index(n) for n in (*members, generic_name) if n in names]
         if not any(n in names for n in members):
             return None, None
+        labels = [*members, *(g for g, family in GENERIC_CLASSES.items() if family == tuple(members))]
+        idx = [names.index(n) for n in labels if n in names]
         remap = np.full(nc, -1, np.int64)
         remap[idx] = 0
         fm = match_all(images, nc, thr, remap)
@@ -389,11 +390,11 @@ def evaluate(images: Sequence[ImageData], class_names: Sequence[str], conf_thr: 
         view["f1_max"], view["conf_at_f1_max"] = best_f1(fm, 0)
         return fm, view
 
-    lm, light_view = agnostic(LIGHT_STATES, "traffic_light")
+    lm, light_view = agnostic(LIGHT_STATES)
     if light_view is not None:
         buckets[LIGHT] = bucket_rows(lm, np.ones(len(lm.gt_cls), bool), np.ones(len(lm.pred_cls), bool))
         light_view["confusion"] = state_confusion(lm, names)
-    sm, sign_view = agnostic(SIGN_CLASSES, "traffic_sign")
+    sm, sign_view = agnostic(SIGN_CLASSES)
     sign_idx = [names.index(s) for s in SIGN_CLASSES if s in names]
     if sign_idx:
         buckets["signs"] = bucket_rows(m, np.isin(m.gt_cls, sign_idx), np.isin(m.pred_cls, sign_idx))

@@ -296,8 +296,8 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
         "train": icons + compose.load_gtsrb(root / "gtsrb_crops", tracks["train"]),
         "val": icons + compose.load_gtsrb(root / "gtsrb_crops", tracks["val"]),
     }
-    train_towns = sorted({s.split("_")[0] for s in list_carla(root)} - set(VAL_TOWNS))
     if cfg.carla_sign_paste_p:
+        train_towns = sorted({s.split("_")[0] for s in list_carla(root)} - set(VAL_TOWNS))
         sources["train"] += carla_signs.carla_sign_sources(cdir, train_towns)
     train_sign_types = carla_signs.sign_types() if cfg.carla_sign_types else None
 
