@@ -217,6 +217,41 @@ def test_the_second_look_follows_the_config(overrides, looks):
         assert (look.max_windows, look.zoom, look.rows) == (8, 1.5, 0.65)
 
 
+@pytest.mark.parametrize("overrides, single, panorama", [
+    ({}, 0, 640),  # shipped: single frames at full resolution, the stitched panorama coarse-to-fine at 640
+    ({"detection.panorama_focus_imgsz": 0}, 0, 0),
+    ({"detection.focus_imgsz": 960}, 960, 640),
+    ({"detection.focus_imgsz": 640}, 640, 640),
+])
+def test_the_stitched_panorama_is_seen_by_its_own_stages(overrides, single, panorama):
+    from tls_assist.detection import FocusDetector, OnnxDetector, layer
+    from tls_assist.types import VIEW_FALLBACK, VIEW_SINGLE, VIEW_STITCHED
+
+    pipeline = Pipeline.from_config(None, **overrides)
+    sizes = {}
+    for view in (VIEW_SINGLE, VIEW_FALLBACK, VIEW_STITCHED):
+        focus = layer(pipeline.detectors_for(view)["lights"], FocusDetector)
+        sizes[view] = 0 if focus is None else focus.max_side
+    assert sizes == {VIEW_SINGLE: single, VIEW_FALLBACK: single, VIEW_STITCHED: panorama}
+    # one session serves both, and a fused model still runs once per frame in each
+    pano, frame = pipeline.detectors_for(VIEW_STITCHED), pipeline.detectors
+    assert layer(pano["lights"], OnnxDetector) is layer(frame["lights"], OnnxDetector)
+    assert pano["lights"] is pano["signs"]
+    assert (pano is frame) == (single == panorama)
+
+
+def test_a_stitched_frame_goes_to_the_panorama_stages_and_a_single_one_does_not():
+    single, panorama = ScriptedDetector([]), ScriptedDetector([])
+    pipeline = Pipeline(detectors={"lights": single, "signs": single},
+                        panorama_detectors={"lights": panorama, "signs": panorama})
+    rng = np.random.default_rng(0)
+    front = rng.integers(0, 255, (900, 1200, 3), dtype=np.uint8)
+    side = rng.integers(0, 255, (300, 400, 3), dtype=np.uint8)
+    assert pipeline.step(front).view == "single" and (single.calls, panorama.calls) == (1, 0)
+    assert pipeline.step(front, left=side, right=side).view == "stitched" and (single.calls, panorama.calls) == (1, 1)
+    assert pipeline.step(front, left=side).view == "fallback" and (single.calls, panorama.calls) == (2, 1)
+
+
 @pytest.mark.parametrize("detection", [
     ("speed_30", 0.9, (107.5, 181.0, 114.1, 190.96)),  # 9.96 px tall: recorded as 10.0, the height floor
     ("speed_30", 0.24996, (100.0, 100.0, 110.0, 125.0)),  # under the confidence floor: not recorded at all

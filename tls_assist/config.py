@@ -144,6 +144,13 @@ class DetectionConfig:
         "at some cost in light precision and in lights of 10-15 px (README, Models and figures); 0 = every frame "
         "at full resolution"
     )
+    panorama_focus_imgsz: int = param(
+        640, "the same for the stitched panorama (in place of detection.focus_imgsz): the panorama keeps the front "
+        "camera's focal length (503 px for LMDrive's rig), so its lights and signs appear about 1.6x as large as "
+        "in the 640x380 CARLA frames the detector was trained on, and seen at half size they come back near that "
+        "scale (held-out frames enlarged 1.5x / 2x: lights >= 15 px as accurate as at full resolution, the stage "
+        "about 2x faster; README, Models and figures); 0 = the panorama at full resolution"
+    )
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")
     rows: float = param(
         0.8, "top fraction of each frame the detector sees: lights and signs stand above the road (in the CARLA "
@@ -252,9 +259,10 @@ class PipelineConfig:
             raise ConfigError(f"detection.nms_iou must lie in (0, 1], got {self.detection.nms_iou}")
         if self.detection.coarse_factor < 0:
             raise ConfigError(f"detection.coarse_factor must be >= 0 (0 = off), got {self.detection.coarse_factor}")
-        if self.detection.focus_imgsz != 0 and self.detection.focus_imgsz < 160:
-            raise ConfigError("detection.focus_imgsz must be 0 (off) or at least 160 (a window's side), got "
-                              f"{self.detection.focus_imgsz}")
+        for key in ("focus_imgsz", "panorama_focus_imgsz"):
+            value = getattr(self.detection, key)
+            if value != 0 and value < 160:
+                raise ConfigError(f"detection.{key} must be 0 (off) or at least 160 (a window's side), got {value}")
         if self.detection.min_imgsz < 0:
             raise ConfigError(f"detection.min_imgsz must be >= 0 (0 = off), got {self.detection.min_imgsz}")
         if self.detection.lamp_look_windows < 0:

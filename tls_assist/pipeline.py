@@ -21,7 +21,7 @@ from tls_assist.lights import StateValidator, predict_relevant_state
 from tls_assist.messages import MessageGenerator
 from tls_assist.preprocessing import Preprocessor
 from tls_assist.signs import filter_signs, prioritise_signs
-from tls_assist.types import NONE, VIEW_SINGLE, Detection, FrameResult
+from tls_assist.types import NONE, VIEW_SINGLE, VIEW_STITCHED, Detection, FrameResult
 
 
 class _Clock:
@@ -41,12 +41,13 @@ class Pipeline:
     """``step(frame)`` or ``step(front, left=..., right=...)`` per tick; ``reset()`` at the start of each route.
 
     ``detectors`` lets a caller inject ready detectors ``{"lights": ..., "signs": ...}`` (the same object for both
-    when one fused model serves both); otherwise the models named in the config are loaded once, here, so a
-    missing or broken model file fails at start-up and not in the driving loop.
-    """
+    when one fused model serves both; ``panorama_detectors``, by default the same, see the stitched panorama);
+    otherwise the models named in the config are loaded once, here, so a missing or broken model file fails at
+    start-up and not in the driving loop. The stitched panorama is seen by stages of its own over the same
+    sessions (``detection.panorama_focus_imgsz``, see :meth:`detectors_for`)."""
 
     def __init__(self, config: PipelineConfig | None = None, detectors: Mapping[str, Detector] | None = None,
-                 load_detectors: bool = True) -> None:
+                 load_detectors: bool = True, panorama_detectors: Mapping[str, Detector] | None = None) -> None:
         self.config = (config or PipelineConfig()).validate()
         self.preprocessor = Preprocessor(self.config.preprocessing)
         self.validator = StateValidator(self.config.lights.buffer_size, self.config.lights.state_weights,
@@ -54,10 +55,11 @@ class Pipeline:
         self.messages = MessageGenerator(self.config.messages)
         if detectors is not None:
             self.detectors = dict(detectors)
+            self.panorama_detectors = self.detectors if panorama_detectors is None else dict(panorama_detectors)
         elif load_detectors:
-            self.detectors = self._load_detectors()
+            self.detectors, self.panorama_detectors = self._load_detectors()
         else:
-            self.detectors = {}  # decision stages only (replay)
+            self.detectors = self.panorama_detectors = {}  # decision stages only (replay)
         self._frame_index = 0
 
     @classmethod
@@ -65,7 +67,9 @@ class Pipeline:
         """Build from a YAML file and dotted overrides, e.g. ``Pipeline.from_config(**{"lights.relevance": False})``."""
         return cls(load_config(path, overrides))
 
-    def _load_detectors(self) -> dict[str, Detector]:
+    def _load_detectors(self) -> tuple[dict[str, Detector], dict[str, Detector]]:
+        """The detection stages of single frames and of the stitched panorama (``detection.focus_imgsz`` /
+        ``panorama_focus_imgsz``), over the same sessions and classifiers; one dict twice when they agree."""
         det = self.config.detection
         wanted: dict[str, tuple[str, dict[str, float]]] = {}
         second: dict[str, list[CropClassifier]] = {}
@@ -90,9 +94,19 @@ class Pipeline:
         for family, detector in detectors.items():
             by_session.setdefault(id(detector), (detector, []))[1].extend(second[family])
         floors = {**det.light_conf, **det.sign_conf}
+
+        def stages_with(options: StageOptions) -> dict[str, Detector]:
+            stages = {key: detection_stage(d, cls, floors, det.nms_iou, options)
+                      for key, (d, cls) in by_session.items()}
+            return {family: stages[id(d)] for family, d in detectors.items()}
+
         options = StageOptions.from_config(det)
-        stages = {key: detection_stage(d, cls, floors, det.nms_iou, options) for key, (d, cls) in by_session.items()}
-        return {family: stages[id(d)] for family, d in detectors.items()}
+        single = stages_with(options)
+        return single, single if options.for_panorama() == options else stages_with(options.for_panorama())
+
+    def detectors_for(self, view: str) -> dict[str, Detector]:
+        """The detection stages that see a prepared frame of ``view``: the panorama's for a stitched one."""
+        return self.panorama_detectors if view == VIEW_STITCHED else self.detectors
 
     def warm_up(self, detectors: bool = True) -> None:
         """Pay the one-off costs now, before driving starts: the stitcher's maps for the rig's view sizes and
@@ -103,7 +117,7 @@ class Pipeline:
         views = [rng.integers(0, 255, (cam.height, cam.width, channels), dtype=np.uint8)
                  for cam in (pre.rig.front, pre.rig.left, pre.rig.right)]
         prepared = self.preprocessor.prepare(*views) if pre.multi_view else self.preprocessor.prepare(views[0])
-        for detector in {id(d): d for d in self.detectors.values()}.values() if detectors else ():
+        for detector in {id(d): d for d in self.detectors_for(prepared.view).values()}.values() if detectors else ():
             detector.detect(prepared.image)
 
     def reset(self) -> None:
@@ -134,7 +148,7 @@ class Pipeline:
         except TlsAssistError as exc:
             return FrameResult(frame=frame, source=source, error=str(exc), timings_ms=clock.timings)
         clock.lap("preprocess")
-        detections, changes = self._detect(prepared.image, clock)
+        detections, changes = self._detect(prepared.image, self.detectors_for(prepared.view), clock)
         # decide on what the record holds, so that `tls-assist replay` reproduces every decision (a 9.96 px sign
         # recorded as 10.0 px would pass the height filter on replay only)
         detections = [d.recorded() for d in detections]
@@ -144,13 +158,15 @@ class Pipeline:
         result.image = prepared.image
         return result
 
-    def _detect(self, image: np.ndarray, clock: _Clock) -> tuple[list[Detection], list[str]]:
+    @staticmethod
+    def _detect(image: np.ndarray, detectors: Mapping[str, Detector], clock: _Clock
+                ) -> tuple[list[Detection], list[str]]:
         """All detections, and what the second look and the crop classifiers changed (any detector may be
         injected: only those with ``detect_explained`` explain themselves)."""
         seen: dict[int, list[Detection]] = {}
         notes: list[str] = []
-        fused = len({id(d) for d in self.detectors.values()}) == 1  # one model for lights and signs
-        for family, detector in self.detectors.items():
+        fused = len({id(d) for d in detectors.values()}) == 1  # one model for lights and signs
+        for family, detector in detectors.items():
             if id(detector) not in seen:
                 seen[id(detector)], changed = detect_explained(detector, image)
                 notes += changed

@@ -2,13 +2,15 @@
 #   tls-assist run --config examples/configs/fast-cpu.yaml ...     (or tls-assist serve --config ...)
 # Every other key keeps its default (`tls-assist config --yaml` lists them all).
 #
-# Measured on a 2-core AMD EPYC (Zen 3, AVX2, no VNNI), LMDrive's three cameras stitched into the 720x1280
-# panorama (tls-assist bench; README, Speed): detection stage 42.5-57.2 ms against 103.6-141.8 ms for the
-# defaults, end to end 49.4-68.1 against 111.4-151.9 ms. The price, on the held-out town: one light false alarm
-# more from the int8 build (lights >= 15 px 0.972 / 0.943 against 0.981 / 0.953), and on panorama-wide frames
-# some light precision and many of the smallest lights from coarse-to-fine (frames side by side: lights >= 15 px
-# 0.953 / 0.934; 10-15 px recall 0.750 -> 0.531 with the real heads pasted in). On CPUs with VNNI or AMX the
-# int8 build is the default already and the first line changes nothing.
+# The stitched panorama is seen coarse-to-fine by default already (detection.panorama_focus_imgsz: 640; on a
+# 2-core AMD EPYC, Zen 3, AVX2, no VNNI, the detection stage 43.8-60.5 ms against 118.1-138.3 ms at full
+# resolution; README, Speed). This file adds, for that CPU:
+# - the int8 build (one light false alarm more on the held-out town: lights >= 15 px 0.972 / 0.962 against
+#   0.991 / 0.981); with the panorama's coarse-to-fine default it gained 0.9-1.3x in two runs (44.8-48.9 ms);
+# - coarse-to-fine for every frame longer than 640 px, e.g. a single 1200x900 front view (frames side by side,
+#   objects at the trained scale: lights >= 15 px 0.991 / 0.990 -> 0.981 / 0.972; 10-15 px recall 0.734 ->
+#   0.641 of 64 with the real heads pasted in).
+# On CPUs with VNNI or AMX the int8 build is the default already and the first line changes nothing.
 detection:
   # the 7-bit int8 build on CPUs without int8 dot products (its int16 sums cannot saturate); "auto" = float there
   int8: always

@@ -149,9 +149,10 @@ def test_detector_facts_name_the_first_pass_input_of_a_coarse_to_fine_stage(focu
     from tls_assist.benchmark.run import _detector_facts
     from tls_assist.config import load_config
     from tls_assist.pipeline import Pipeline
+    from tls_assist.types import VIEW_STITCHED
 
-    pipeline = Pipeline(load_config(None, {"detection.focus_imgsz": focus}))
-    facts = _detector_facts(pipeline.detectors, (720, 1280))[0]
+    pipeline = Pipeline(load_config(None, {"detection.panorama_focus_imgsz": focus}))
+    facts = _detector_facts(pipeline.detectors_for(VIEW_STITCHED), (720, 1280))[0]
     assert facts["input_shape"] == shape  # the top 0.8 of the panorama, shrunk to 640 with focus
     assert ("focus" in facts) == (focus > 0) and facts.get("focus", {"imgsz": 0})["imgsz"] == focus
 

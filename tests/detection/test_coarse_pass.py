@@ -66,6 +66,23 @@ def test_large_coarse_detections_join_the_first_pass(fine, coarse, expected):
     assert 320 >= LARGE_PX > 80
 
 
+@pytest.mark.parametrize("focus, first_scale, coarse_hw", [
+    (0, 1.0, (90, 160)),  # the panorama at full resolution: shrunk 8x
+    (640, 0.5, (45, 80)),  # seen coarse-to-fine at half size first: 8x further than that half size
+])
+def test_the_coarse_pass_shrinks_from_the_first_pass_scale(focus, first_scale, coarse_hw):
+    session = Session([], [])
+    session.thresholds = np.full(len(ALL_CLASSES), 0.25, np.float32)
+    session.detect_windows = lambda image, corners, size, side: []
+    session.detect_at = lambda image, floors: session.detect(image)
+    stage = detection_stage(session, [], {c: 0.25 for c in ALL_CLASSES}, 0.5,
+                            StageOptions(focus_imgsz=focus, coarse_factor=8))
+    coarse = layers(stage)[0]
+    assert isinstance(coarse, CoarsePassDetector) and coarse.first_scale((720, 1280)) == first_scale
+    stage.detect(FRAME)
+    assert session.seen[-1] == coarse_hw
+
+
 def test_off_runs_the_first_pass_only():
     session = Session([], [BIG_STOP])
     assert CoarsePassDetector(session, 1).detect(FRAME) == [] and session.seen == [(720, 1280)]

@@ -39,12 +39,25 @@ def test_layers_outermost_first(options, classifiers, kinds):
 
 def test_options_from_the_config_cap_what_the_detector_would_undo():
     shipped = StageOptions.from_config(DetectionConfig())
-    assert shipped == StageOptions(focus_imgsz=0, coarse_factor=8, min_imgsz=640, lamp_look_windows=8,
-                                   lamp_look_zoom=1.5, lamp_look_rows=0.65)
+    assert shipped == StageOptions(focus_imgsz=0, panorama_focus_imgsz=640, coarse_factor=8, min_imgsz=640,
+                                   lamp_look_windows=8, lamp_look_zoom=1.5, lamp_look_rows=0.65)
     small = StageOptions.from_config(DetectionConfig(imgsz=320, rows=0.5))
     assert small.min_imgsz == 320 and small.lamp_look_rows == 0.5
-    assert set(shipped.to_json()) == {"focus_imgsz", "coarse_factor", "min_imgsz", "lamp_look_windows",
-                                      "lamp_look_zoom", "lamp_look_rows"}
+    assert set(shipped.to_json()) == {"focus_imgsz", "panorama_focus_imgsz", "coarse_factor", "min_imgsz",
+                                      "lamp_look_windows", "lamp_look_zoom", "lamp_look_rows"}
+
+
+@pytest.mark.parametrize("focus, panorama, seen_with, same", [
+    (0, 640, 640, False),  # the shipped default: single frames at full resolution, the panorama coarse-to-fine
+    (0, 0, 0, True),
+    (640, 640, 640, True),
+    (960, 0, 0, False),
+])
+def test_the_panorama_options_differ_only_in_the_focus_size(focus, panorama, seen_with, same):
+    options = StageOptions(focus_imgsz=focus, panorama_focus_imgsz=panorama, coarse_factor=8, lamp_look_windows=8)
+    pano = options.for_panorama()
+    assert pano.focus_imgsz == seen_with and (pano == options) == same
+    assert {**pano.to_json(), "focus_imgsz": focus} == options.to_json()
 
 
 class Explaining(Session):

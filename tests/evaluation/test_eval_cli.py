@@ -178,6 +178,25 @@ def test_the_focus_flag_sets_the_coarse_to_fine_layer(labelled, capsys):
 
 
 @needs_model
+@pytest.mark.parametrize("flags, shape, said", [
+    ([], [1, 3, 288, 640], "* the latency rows' panorama: seen shrunk to 640 px, small proposals at full resolution, "
+                           "as the pipeline sees a stitched one"),
+    (["--panorama-focus-imgsz", "0"], [1, 3, 576, 1280], "* the latency rows' panorama: seen at full resolution"),
+])
+def test_the_latency_panorama_is_seen_as_the_pipeline_sees_a_stitched_one(labelled, capsys, flags, shape, said):
+    data, _, _ = labelled
+    rc = main(["--data", str(data), "--model", str(MODEL), "--latency-runs", "1", "--latency-warmup", "0",
+               "--no-progress", "--limit", "1", "--json", "-", *flags])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["settings"]["focus_imgsz"] == 0  # the dataset's own frames stay at full resolution
+    rows = {(r["backend"], r["input"]): r for r in res["models"][0]["latency"]["rows"]}
+    assert rows[("onnxruntime-cpu", "720x1280")]["compute_floor"]["input_shape"] == shape
+    main(["--data", str(data), "--model", str(MODEL), "--latency-runs", "0", "--no-progress", "--limit", "1", *flags])
+    assert said in capsys.readouterr().out
+
+
+@needs_model
 def test_the_second_look_adds_lights_only(labelled, capsys):
     data, _, _ = labelled
     rows = {}

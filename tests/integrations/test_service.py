@@ -295,6 +295,8 @@ def test_sessions_share_the_loaded_model(monkeypatch):
 
         def __init__(self, path, thresholds, *settings):
             loaded.append(sorted(thresholds))
+            self.model_classes = list(self.class_names)  # what coarse-to-fine asks: the classes and their floors
+            self.thresholds = np.full(len(self.class_names), 0.25, np.float32)
 
         def detect(self, image):
             return list(RED)
@@ -335,6 +337,11 @@ def test_sessions_share_the_loaded_model(monkeypatch):
         assert len(loaded) == 2 and "stop" not in loaded[1]  # TLR only: a session without sign classes
         first, second = state.sessions["r1"].pipeline, state.sessions["r2"].pipeline
         assert first.detectors["lights"] is second.detectors["lights"] is first.detectors["signs"]
+        # the panorama's coarse-to-fine stage is shared too, and runs one inference at a time with the single-frame
+        # stage over the same session (one input buffer)
+        pano = first.panorama_detectors["lights"]
+        assert pano is second.panorama_detectors["lights"] and pano is not first.detectors["lights"]
+        assert pano._lock is first.detectors["lights"]._lock
         frame = {"frames": {"front": encode_frame(views()[0], "bgr")}}
         status, reply = raw_request(address, "POST", "/v1/sessions/r2/step", frame)
         assert status == 200 and reply["light"] == "red"

@@ -75,6 +75,50 @@ def test_paired_variant_puts_two_frames_side_by_side_with_both_labels(small_buil
     assert yaml.safe_load((a / "data_val_pairs.yaml").read_text())["val"] == "images/val_pairs"
 
 
+def test_panorama_boxes_follow_the_rig_geometry():
+    from tls_assist.config import PreprocessingConfig
+    from tls_assist.preprocessing import GeometricStitcher
+
+    stitcher = GeometricStitcher(PreprocessingConfig())
+    # the frame's centre is the front camera's axis: panorama column 640, row 450 (preprocessing.horizon_row);
+    # a 90-degree frame 640 wide has a focal length of 320 px, the front camera 503.5: objects grow 1.57x
+    centre = vs.panorama_boxes(np.array([[310.0, 180.0, 330.0, 200.0]]), (380, 640), stitcher, 90.0)[0]
+    assert centre == pytest.approx((640 - 15.73, 450 - 15.73, 640 + 15.73, 450 + 15.73), abs=0.05)
+    # off axis the cylinder keeps heights and narrows widths; left stays left
+    left = vs.panorama_boxes(np.array([[20.0, 100.0, 40.0, 140.0]]), (380, 640), stitcher, 90.0)[0]
+    assert left[2] < 640 - 200 and left[3] - left[1] < 1.57 * 40 and left[2] - left[0] < 1.57 * 20
+
+
+def test_panorama_variant_is_the_pipeline_panorama_with_the_boxes_carried(small_builds):
+    from tls_assist.types import VIEW_STITCHED
+
+    a = small_builds[0]
+    vs.build_val_variant(a, "tl_real")
+    for source in ("val", "val_tl_real"):
+        info = vs.build_panorama_variant(a, source)
+        split = f"{source}_panorama"
+        frames = sorted((a / "images" / source).glob("*.jpg"))
+        assert info["split"] == split and info["images"] == len(frames) and info["fov_deg"] == 90.0
+        pano = cv2.imread(str(a / "images" / split / f"{frames[0].stem}.png"))
+        assert pano.shape == (720, 1280, 3)
+        before, after = read_labels(a, source), read_labels(a, split)
+        assert sum(len(t.splitlines()) for t in after.values()) + info["left_out"] == \
+            sum(len(t.splitlines()) for t in before.values())
+        for name, text in after.items():  # same classes in the same order, each box up to 1.57x as tall
+            old = [line.split() for line in before[name].splitlines()]
+            new = [line.split() for line in text.splitlines()]
+            if not info["left_out"]:
+                assert [r[0] for r in new] == [r[0] for r in old]
+                for o, n in zip(old, new):  # the cylinder shortens off-axis objects, by 1/sqrt(2) at 45 degrees
+                    grown = float(n[4]) * 720 / (float(o[4]) * 380)
+                    assert 0.69 * 503.46 / 320 <= grown <= 1.1 * 503.46 / 320  # a box bends: a bit taller
+        if source == "val_tl_real":  # the origins travel with their boxes
+            for o in (a / "origins" / split).glob("*.txt"):
+                assert len(o.read_text().splitlines()) == len(after[o.name].splitlines())
+        assert yaml.safe_load((a / f"data_{split}.yaml").read_text())["val"] == f"images/{split}"
+    assert VIEW_STITCHED == "stitched"
+
+
 def test_frames_of_two_sizes_cannot_be_paired_and_say_which(tmp_path):
     for name, width in (("a", 640), ("b", 320)):
         (tmp_path / "images" / "val").mkdir(parents=True, exist_ok=True)

@@ -28,12 +28,12 @@ examples:
 
 #: ``--size-study``: smaller detector inputs, and crops of the panorama's upper part (the default panorama is
 #: 720 rows with the horizon at row 450; keeping its top 480 or 544 rows keeps everything above the horizon and
-#: 30 / 94 rows, about 3.4 / 10.6 degrees, below it), alone and combined; and the panorama seen coarse-to-fine
-#: (half size, small proposals at full resolution).
+#: 30 / 94 rows, about 3.4 / 10.6 degrees, below it), alone and combined; and the panorama at full resolution
+#: instead of the shipped coarse-to-fine (half size, small proposals at full resolution).
 SIZE_STUDY = (
     "detection.imgsz=960",
     "detection.imgsz=640",
-    "detection.focus_imgsz=640",
+    "detection.panorama_focus_imgsz=0",
     "preprocessing.output_height=544",
     "preprocessing.output_height=480",
     "preprocessing.output_height=480,detection.imgsz=960",

@@ -39,10 +39,12 @@ from tls_assist.benchmark.stats import summary
 from tls_assist.config import DEFAULT_MODEL, SHIPPED, PipelineConfig, load_config
 from tls_assist.detection import (FocusDetector, LampLookDetector, OnnxDetector, TwoStageDetector, first_pass_input,
                                   layer)
+from tls_assist.detection.focus import WINDOW
 from tls_assist.detection.lamp_look import INPUT_SIDE
 from tls_assist.detection.yolo_decode import decode_yolo
 from tls_assist.errors import ConfigError
 from tls_assist.pipeline import Pipeline
+from tls_assist.types import VIEW_STITCHED
 from tls_assist.preprocessing import GeometricStitcher, Preprocessor
 
 SCHEMA = "tls-assist-bench/1"
@@ -97,7 +99,7 @@ def paper_overrides(paths: Mapping[str, Path]) -> dict[str, Any]:
     no second look: those are ours)."""
     return {"detection.light_model": str(Path(paths["lights"]).resolve()),
             "detection.sign_model": str(Path(paths["signs"]).resolve()),
-            "detection.rows": 1.0, "detection.lamp_look_windows": 0,
+            "detection.rows": 1.0, "detection.lamp_look_windows": 0, "detection.panorama_focus_imgsz": 0,
             "detection.sign_classifier": "none", "detection.light_classifier": "none"}
 
 
@@ -262,8 +264,10 @@ def run_pipeline(pipeline: Pipeline, views: Sequence[ThreeView], frames: int, wa
         "views": dict(seen_views), "errors": errors[:3], "error_count": len(errors),
         "detections_per_frame": round(detections / frames, 2) if frames else 0.0,
         "image_hw": list(image_hw) if image_hw else None,
-        "detectors": _detector_facts(pipeline.detectors, image_hw),
+        "detectors": _detector_facts(pipeline.detectors_for(last.view if last is not None else VIEW_STITCHED),
+                                     image_hw),
         "_image": last.image if last is not None else None,
+        "_view": last.view if last is not None else VIEW_STITCHED,
     }
 
 
@@ -275,7 +279,9 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
         det = layer(wrapper, OnnxDetector)
         if det is None:
             continue
-        seen = det.seen(image)  # the frame's own view (a small frame's enlarged view is not broken down)
+        focus = layer(wrapper, FocusDetector)
+        first = focus.shrunk(image) if focus is not None else image  # what the first pass sees
+        seen = det.seen(first)  # the frame's own view (a small frame's enlarged view is not broken down)
         hw = seen.shape[:2]
         plan = det.plan(hw)
         feed = {det.input_name: plan.fill(seen)}
@@ -294,7 +300,12 @@ def detector_breakdown(detectors: Mapping[str, Any], image: np.ndarray, runs: in
                                                          out[-1]["inference_ms"]["p50"])
             except Exception as exc:  # noqa: BLE001 - the floor is information; the timings stand
                 out[-1]["compute_floor_error"] = str(exc)[:300]
-        found = det.detect(image)
+        if focus is not None and first is not image:  # coarse-to-fine: its full-resolution windows
+            corners = focus.windows(image, focus.shrunk_pass(image))
+            out[-1]["focus_windows"] = len(corners)
+            out[-1]["focus_windows_ms"] = _median_ms(lambda _: det.detect_windows(image, corners, WINDOW, WINDOW),
+                                                     runs)
+        found = (focus if focus is not None else det).detect(image)
         look = layer(wrapper, LampLookDetector)
         if look is not None:
             corners = look.windows(image, found)
@@ -324,7 +335,9 @@ def _phase(label: str, config: PipelineConfig, views: Sequence[ThreeView], frame
         config.detection.provider = provider
     pipeline = Pipeline(config, detectors=detectors)
     if wrap is not None:
+        same = pipeline.panorama_detectors is pipeline.detectors
         pipeline.detectors = wrap(pipeline.detectors)
+        pipeline.panorama_detectors = pipeline.detectors if same else wrap(pipeline.panorama_detectors)
     log(f"{label}: {warmup} warm-up + {frames} timed frames")
     meter = machine_info.CpuMeter()
     result = run_pipeline(pipeline, views, frames, warmup, log, label)
@@ -333,7 +346,7 @@ def _phase(label: str, config: PipelineConfig, views: Sequence[ThreeView], frame
     result["label"] = label
     result["config"] = _config_facts(config)
     if breakdown and result["_image"] is not None:
-        result["detector_breakdown"] = detector_breakdown(pipeline.detectors, result["_image"])
+        result["detector_breakdown"] = detector_breakdown(pipeline.detectors_for(result["_view"]), result["_image"])
     log(f"{label}: median {result['pipeline_ms']['p50']:.1f} ms, p95 {result['pipeline_ms']['p95']:.1f} ms"
         f" (other processes used {_pct(result['cpu']['other_cpu_share'])} of the CPU meanwhile)")
     del pipeline

@@ -144,15 +144,19 @@ def markdown(result: dict[str, Any]) -> str:
     if ours.get("detector_breakdown"):
         out += ["## Detector breakdown (ours, median ms)", "",
                 _row(["model", "input", "letterbox (resize + normalise)", "inference", "decode + NMS",
-                      "second look (windows)", "crop classifiers (crops)"]),
-                _row(["---"] * 7)]
+                      "full-resolution windows (coarse-to-fine)", "second look (windows)",
+                      "crop classifiers (crops)"]),
+                _row(["---"] * 8)]
+
+        def counted(b: dict, ms: str, n: str) -> str:
+            return f"{_f(b[ms]['p50'], 2)} ({b[n]})" if ms in b else "-"
+
         for b in ours["detector_breakdown"]:
-            look = (f"{_f(b['lamp_look_ms']['p50'], 2)} ({b['lamp_look_windows']})" if "lamp_look_ms" in b
-                    else "-")
-            classify = (f"{_f(b['classify_ms']['p50'], 2)} ({b['classified_boxes']})" if "classify_ms" in b
-                        else "-")
             out.append(_row([b["families"], _shape(b["input_shape"]), _f(b["letterbox_ms"]["p50"], 2),
-                             _f(b["inference_ms"]["p50"], 2), _f(b["decode_ms"]["p50"], 2), look, classify]))
+                             _f(b["inference_ms"]["p50"], 2), _f(b["decode_ms"]["p50"], 2),
+                             counted(b, "focus_windows_ms", "focus_windows"),
+                             counted(b, "lamp_look_ms", "lamp_look_windows"),
+                             counted(b, "classify_ms", "classified_boxes")]))
         out.append("")
         for b in ours["detector_breakdown"]:
             if b.get("compute_floor"):

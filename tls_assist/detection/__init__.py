@@ -1,7 +1,7 @@
 """Detection stage: one detector interface, an ONNX Runtime backend for Ultralytics-format YOLO models, a coarse
 pass for objects too large for it, a second look at lit lamps it did not propose, the crop classifiers that
 re-label its detections (lamp-only light boxes completed to their head first), and small frames enlarged to the
-detector's training scale; large frames seen coarse-to-fine when asked."""
+detector's training scale; the stitched panorama (and other large frames when asked) seen coarse-to-fine."""
 
 from tls_assist.detection.base import Detector
 from tls_assist.detection.coarse_pass import CoarsePassDetector

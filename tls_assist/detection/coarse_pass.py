@@ -9,7 +9,8 @@ network knows; the coarse pass's detections at least ``LARGE_PX`` tall (in the f
 the first pass's and replace its less confident boxes of the same family on the same object (decided by
 comparing two confidences only, so ``tls-assist eval``, which runs the detector lower, keeps what the pipeline
 keeps at the operating thresholds). At the default factor 8 the coarse input of a 720x1280 panorama is 96x160
-pixels: ~1/60 of the first pass's work.
+pixels: ~1/60 of the first pass's work (64x96 when the panorama is seen coarse-to-fine, its first pass at half
+size).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import cv2
 import numpy as np
 
 from tls_assist.detection.base import in_frame_pixels
+from tls_assist.detection.focus import FocusDetector
 from tls_assist.types import Detection, family, iou
 
 #: The smallest object (first-pass network pixels) the coarse pass reports: the first pass finds every held-out
@@ -43,8 +45,11 @@ class CoarsePassDetector:
         return getattr(self.inner, name)
 
     def first_scale(self, hw: tuple[int, int]) -> float:
-        """The letterbox scale of the first pass on a frame of ``hw`` pixels (the part the network sees)."""
-        return self.inner.plan((self.inner.seen_height(hw[0]), hw[1])).scale
+        """The scale of the first pass on a frame of ``hw`` pixels (the part the network sees): its letterbox
+        scale, times the coarse-to-fine shrinking where the frame is seen shrunk first (``FocusDetector``)."""
+        shrink = self.inner.scale(hw) if isinstance(self.inner, FocusDetector) else 1.0
+        h, w = round(hw[0] * shrink), round(hw[1] * shrink)
+        return shrink * self.inner.plan((self.inner.seen_height(h), w)).scale
 
     def coarse(self, image: np.ndarray) -> list[Detection]:
         """The coarse pass's large detections, in frame pixels."""

@@ -94,12 +94,16 @@ class FocusDetector:
         s = self.scale(hw)
         return max(1, round(hw[0] * s)), max(1, round(hw[1] * s))
 
+    def shrunk(self, image: np.ndarray) -> np.ndarray:
+        """The frame as the first pass sees it (``image`` itself when it is not shrunk)."""
+        h, w = self.shrunk_hw(image.shape[:2])
+        return image if (h, w) == image.shape[:2] else cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+
     def shrunk_pass(self, image: np.ndarray) -> list[Detection]:
         """The first pass over the frame shrunk to ``max_side``, down to the window floor, boxes in the frame's
         pixels."""
-        h, w = self.shrunk_hw(image.shape[:2])
-        small = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
-        return in_frame_pixels(self.inner.detect_at(small, self._shrunk_floors), (h, w), image.shape[:2])
+        small = self.shrunk(image)
+        return in_frame_pixels(self.inner.detect_at(small, self._shrunk_floors), small.shape[:2], image.shape[:2])
 
     def windows(self, image: np.ndarray, found: Sequence[Detection]) -> list[tuple[int, int]]:
         """Top-left corners of the full-resolution windows: one per small proposal of at least the window floor,

@@ -3,7 +3,7 @@ eval` and the latency measurements run the same thing."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Mapping, Sequence
 
 from tls_assist.detection.coarse_pass import CoarsePassDetector
@@ -21,6 +21,7 @@ class StageOptions:
     name (its meaning and default are declared there); the defaults here leave every layer off."""
 
     focus_imgsz: int = 0
+    panorama_focus_imgsz: int = 0
     coarse_factor: int = 0
     min_imgsz: int = 0
     lamp_look_windows: int = 0
@@ -30,12 +31,17 @@ class StageOptions:
     @classmethod
     def from_config(cls, detection) -> "StageOptions":
         """The options of a ``DetectionConfig``."""
-        return cls(focus_imgsz=detection.focus_imgsz, coarse_factor=detection.coarse_factor,
+        return cls(focus_imgsz=detection.focus_imgsz, panorama_focus_imgsz=detection.panorama_focus_imgsz,
+                   coarse_factor=detection.coarse_factor,
                    # the detector would shrink anything larger than imgsz back to it
                    min_imgsz=min(detection.min_imgsz, detection.imgsz),
                    lamp_look_windows=detection.lamp_look_windows, lamp_look_zoom=detection.lamp_look_zoom,
                    # the second look searches no lower than the detector sees
                    lamp_look_rows=min(detection.lamp_look_rows, detection.rows))
+
+    def for_panorama(self) -> "StageOptions":
+        """The options a stitched panorama is seen with: ``panorama_focus_imgsz`` in place of ``focus_imgsz``."""
+        return replace(self, focus_imgsz=self.panorama_focus_imgsz)
 
     def to_json(self) -> dict:
         return asdict(self)

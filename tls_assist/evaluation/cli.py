@@ -39,6 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--focus-imgsz", type=int, metavar="PX",
                    help="frames with a longer longest side are seen shrunk to it and their small proposals at full "
                         "resolution; 0 = off (default: detection.focus_imgsz of the config)")
+    p.add_argument("--panorama-focus-imgsz", type=int, metavar="PX",
+                   help="the same for the latency rows' 720x1280 panorama, seen as the pipeline sees a stitched one; "
+                        "0 = full resolution (default: detection.panorama_focus_imgsz of the config)")
     p.add_argument("--min-imgsz", type=int, metavar="PX",
                    help="frames whose longest side is shorter are also seen enlarged to it, for small objects, "
                         "0 = never (default: detection.min_imgsz of the config)")
@@ -81,7 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: The flags that set the ``detection`` config entry of their name for this evaluation (checked as the config
 #: checks it; its meaning is the config's).
-CONFIG_FLAGS = ("imgsz", "focus_imgsz", "coarse_factor", "min_imgsz", "rows", "lamp_look_windows")
+CONFIG_FLAGS = ("imgsz", "focus_imgsz", "panorama_focus_imgsz", "coarse_factor", "min_imgsz", "rows",
+                "lamp_look_windows")
 
 
 def _with_flags(args: argparse.Namespace, config: Any) -> Any:

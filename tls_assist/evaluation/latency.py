@@ -167,14 +167,19 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
         for n_threads in (threads if backend != "onnxruntime-cuda" else threads[:1]):
             try:
                 det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, rows, options)
+                # the panorama is seen as the pipeline sees a stitched one (detection.panorama_focus_imgsz)
+                pano = det if options.for_panorama() == options or PANORAMA_NAME not in inputs else \
+                    make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, rows,
+                                  options.for_panorama())
             except Exception as exc:  # a backend that cannot load the model is a note, not a failure
                 notes.append(f"{backend} (threads {n_threads}) skipped: {exc}")
                 break
             for name, image in inputs.items():
-                stats = time_calls(lambda: det.detect(image), runs, warmup)
+                stage = pano if name == PANORAMA_NAME else det
+                stats = time_calls(lambda: stage.detect(image), runs, warmup)
                 timed.append({"backend": backend, "threads": n_threads, "input": name,
                              "input_hw": list(image.shape[:2]), **stats})
-                shape = first_pass_input(det, image.shape[:2]) \
+                shape = first_pass_input(stage, image.shape[:2]) \
                     if backend == "onnxruntime-cpu" and name == PANORAMA_NAME else None
                 if shape is not None:
                     try:

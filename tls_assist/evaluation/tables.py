@@ -172,6 +172,9 @@ def render(results: Mapping[str, Any]) -> str:
                                                if s.get("coarse_factor", 0) > 1 else "off"),
         "* large frames: " + (f"longer than {s['focus_imgsz']} px seen shrunk to it, small proposals at full "
                               "resolution (coarse-to-fine)" if s.get("focus_imgsz") else "seen at full resolution"),
+        "* the latency rows' panorama: " + (f"seen shrunk to {s['panorama_focus_imgsz']} px, small proposals at full "
+                                            "resolution, as the pipeline sees a stitched one"
+                                            if s.get("panorama_focus_imgsz") else "seen at full resolution"),
         "* small frames: " + (f"also seen enlarged toward a longest side of {s['min_imgsz']} px (at most "
                               f"{MAX_ENLARGEMENT:g}x), for objects under {SMALL_PX:.0f} px" if s.get("min_imgsz")
                               else "seen as they are"),

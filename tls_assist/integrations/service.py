@@ -40,6 +40,7 @@ from typing import Any, Mapping, Sequence
 import cv2
 import numpy as np
 
+from tls_assist.detection import layers
 from tls_assist.errors import TlsAssistError
 from tls_assist.integrations.core_bridge import build_config, notice_record, rig_record
 from tls_assist.integrations.settings import MODES, PASSIVE_MODES
@@ -66,12 +67,13 @@ class RequestError(Exception):
 
 
 class _LockedDetector:
-    """One loaded model shared by sessions: one inference at a time (the backend reuses its buffers)."""
+    """One loaded model shared by sessions: one inference at a time (the backend reuses its buffers), so the
+    single-frame and panorama stages over one model share ``lock``."""
 
-    def __init__(self, detector: Any) -> None:
+    def __init__(self, detector: Any, lock: threading.Lock) -> None:
         self.detector = detector
         self.class_names = getattr(detector, "class_names", ())
-        self._lock = threading.Lock()
+        self._lock = lock
 
     def detect(self, image: np.ndarray):
         with self._lock:
@@ -162,7 +164,7 @@ class ServiceState:
         self.started = time.monotonic()
         self.frames = 0
         self._lock = threading.Lock()
-        self._detectors: dict[str, dict[str, Any]] = {}
+        self._detectors: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {}  # single-frame, panorama stages
 
     # --- sessions --------------------------------------------------------------------------------------------
 
@@ -185,10 +187,15 @@ class ServiceState:
                 except TlsAssistError as exc:
                     raise RequestError(500, "model_error", str(exc)) from None
                 wrappers: dict[int, _LockedDetector] = {}
-                shared = {family: wrappers.setdefault(id(det), _LockedDetector(det))
-                          for family, det in pipeline.detectors.items()}
+                locks: dict[int, threading.Lock] = {}
+
+                def locked(detectors: Mapping[str, Any]) -> dict[str, Any]:
+                    return {family: wrappers.setdefault(id(det), _LockedDetector(det, locks.setdefault(
+                        id(layers(det)[-1]), threading.Lock()))) for family, det in detectors.items()}
+
+                shared = locked(pipeline.detectors), locked(pipeline.panorama_detectors)
                 self._detectors[key] = shared
-        pipeline = Pipeline(config, detectors=shared)
+        pipeline = Pipeline(config, detectors=shared[0], panorama_detectors=shared[1])
         pipeline.warm_up(detectors=False)  # at open, so the route's first step does not build the stitch maps
         return pipeline
 
