@@ -240,3 +240,22 @@ def test_yellow_relight_turns_training_heads_yellow_and_leaves_the_held_out_town
     assert after["yellow"] > before["yellow"] and after["red"] + after["green"] < before["red"] + before["green"]
     assert _files(tmp_path / "a", "images", "val") == _files(tmp_path / "b", "images", "val")
     assert _files(tmp_path / "a", "labels", "val") == _files(tmp_path / "b", "labels", "val")
+
+
+@needs_data
+def test_panorama_composites_are_cut_from_the_rig_panorama_and_leave_the_held_out_town(tmp_path):
+    base = dict(seed=5, negative_tiles=0, variants_per_frame=1, upscale_p=0.0)  # every tile at its frame's scale
+    without, with_panoramas = (ds.build_dataset(tmp_path / "a", ds.DatasetConfig(**base), limit_frames=12),
+                               ds.build_dataset(tmp_path / "b", ds.DatasetConfig(**base, panorama_p=1.0),
+                                                limit_frames=12))
+    assert "panorama" not in without["sign_origins"]["train"]
+    assert with_panoramas["sign_origins"]["train"]["panorama"] >= 12  # every training composite
+    a, b = tmp_path / "a", tmp_path / "b"
+    before, after = _files(a, "images", "train"), _files(b, "images", "train")
+    assert before.keys() == after.keys() and all(before[k] != after[k] for k in before)
+    # the same tiles' objects, up to 1.6x as tall (less off-axis, or where a tile edge cuts them)
+    heights = lambda root: np.median([float(line.split()[4]) for p in (root / "labels" / "train").glob("*.txt")  # noqa: E731
+                                      for line in p.read_text().splitlines()])
+    assert heights(b) > 1.2 * heights(a)
+    assert _files(a, "images", "val") == _files(b, "images", "val")  # the held-out town is never touched
+    assert _files(a, "labels", "val") == _files(b, "labels", "val")

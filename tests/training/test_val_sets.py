@@ -75,20 +75,6 @@ def test_paired_variant_puts_two_frames_side_by_side_with_both_labels(small_buil
     assert yaml.safe_load((a / "data_val_pairs.yaml").read_text())["val"] == "images/val_pairs"
 
 
-def test_panorama_boxes_follow_the_rig_geometry():
-    from tls_assist.config import PreprocessingConfig
-    from tls_assist.preprocessing import GeometricStitcher
-
-    stitcher = GeometricStitcher(PreprocessingConfig())
-    # the frame's centre is the front camera's axis: panorama column 640, row 450 (preprocessing.horizon_row);
-    # a 90-degree frame 640 wide has a focal length of 320 px, the front camera 503.5: objects grow 1.57x
-    centre = vs.panorama_boxes(np.array([[310.0, 180.0, 330.0, 200.0]]), (380, 640), stitcher, 90.0)[0]
-    assert centre == pytest.approx((640 - 15.73, 450 - 15.73, 640 + 15.73, 450 + 15.73), abs=0.05)
-    # off axis the cylinder keeps heights and narrows widths; left stays left
-    left = vs.panorama_boxes(np.array([[20.0, 100.0, 40.0, 140.0]]), (380, 640), stitcher, 90.0)[0]
-    assert left[2] < 640 - 200 and left[3] - left[1] < 1.57 * 40 and left[2] - left[0] < 1.57 * 20
-
-
 def test_panorama_variant_is_the_pipeline_panorama_with_the_boxes_carried(small_builds):
     from tls_assist.types import VIEW_STITCHED
 

@@ -48,7 +48,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from tls_assist.training import carla_signs, compose, lamp_state, negatives, relight
+from tls_assist.training import carla_signs, compose, lamp_state, negatives, panorama, relight
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
 CLASS_ID = {c: i for i, c in enumerate(ALL_CLASSES)}
@@ -60,6 +60,7 @@ REAL_LIGHT_SEED_OFFSET = 2000
 DISTRACTOR_SEED_OFFSET = 3000
 WINDOW_SEED_OFFSET = 4000
 RELIGHT_SEED_OFFSET = 5000
+PANORAMA_SEED_OFFSET = 6000
 
 
 DEVELOPER_DATA = Path("/work/shared/data")  # where the developer machines keep the data packs
@@ -109,6 +110,10 @@ class DatasetConfig:
     carla_sign_types: bool = False
     # share of the pasted speed-limit signs cut from those CARLA signs instead of an icon or a GTSRB crop; 0 = none
     carla_sign_paste_p: float = 0.0
+    # share of training composites seen as the LMDrive rig's stitched panorama before their tiles are cut
+    # (``panorama``: objects 1.6x their size, re-sampled, the frame's content amid padding), as the pipeline sees
+    # the agent's cameras; their tiles are never enlarged further; 0 keeps the draws of a build without it
+    panorama_p: float = 0.0
     gtsrb_val_fraction: float = 0.2
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
@@ -306,6 +311,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
     distractor_rng = np.random.default_rng(cfg.seed + DISTRACTOR_SEED_OFFSET)
     window_rng = np.random.default_rng(cfg.seed + WINDOW_SEED_OFFSET)
     relight_rng = np.random.default_rng(cfg.seed + RELIGHT_SEED_OFFSET)
+    panorama_rng = np.random.default_rng(cfg.seed + PANORAMA_SEED_OFFSET)
 
     stems = list_carla(root)
     if limit_frames:
@@ -356,8 +362,10 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
             continue
         states = {c for c, _ in fr.boxes}
         n_var = max([cfg.variants_per_frame] + [cfg.rare_state_variants.get(c, 0) for c in states])
-        rare = [b for b in fr.boxes if cfg.rare_state_variants.get(b[0], 0) > cfg.variants_per_frame]
+        rare_idx = [i for i, b in enumerate(fr.boxes) if cfg.rare_state_variants.get(b[0], 0) > cfg.variants_per_frame]
         for v in range(n_var):
+            W, H = fr.image.shape[1], fr.image.shape[0]
+            rare = [fr.boxes[i] for i in rare_idx]
             frame_image, frame_boxes = fr.image, fr.boxes
             if cfg.yellow_relight_p:
                 frame_image, frame_boxes = relight.relight_boxes(fr.image, fr.boxes, relight_rng,
@@ -384,8 +392,19 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
                 origin_counts["train"]["window"] += len(windows)
             for p in placed:
                 origin_counts["train"][p.origin] += 1
+            seen_as_panorama = bool(cfg.panorama_p) and panorama_rng.random() < cfg.panorama_p
+            if seen_as_panorama:
+                img, carried, kept = panorama.as_panorama(img, [b for _, b in boxes])
+                moved = dict(zip(kept, carried))
+                rare = [(fr.boxes[i][0], moved[i]) for i in rare_idx if i in moved]
+                frame_boxes = [(frame_boxes[i][0], moved[i]) for i in range(len(frame_boxes)) if i in moved]
+                boxes = [(boxes[i][0], b) for i, b in zip(kept, carried)]
+                H, W = img.shape[:2]
+                origin_counts["train"]["panorama"] += 1
             for k in range(cfg.tiles_per_variant):
                 scale = pick_scale()
+                if seen_as_panorama:
+                    scale = min(scale, 1.0)  # its objects are 1.6x already
                 pool = frame_boxes if (frame_boxes and rng.random() < cfg.light_centre_p) else boxes
                 if cfg.rare_state_centre and rare and v >= cfg.variants_per_frame:
                     pool = rare

@@ -9,8 +9,8 @@
 * ``val_pairs`` / ``val_pairs_tl_real`` / ``val_pairs_x<scale>``: those frames two by two side by side (a panorama's width with every
   object at its own size);
 * ``val_panorama`` / ``val_tl_real_panorama``: each held-out frame as the LMDrive rig's stitched panorama shows it
-  (:func:`build_panorama_variant`: its three views re-projected from the frame, stitched, the boxes carried
-  along), where every object appears at the front camera's focal length, about 1.6x its size in the frame.
+  (:mod:`panorama`), where every object appears at the front camera's focal length, about 1.6x its size in the
+  frame.
 
 Everything is seeded or a pure function of the built frames, like the dataset itself.
 """
@@ -25,7 +25,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from tls_assist.training import carla_signs, compose
+from tls_assist.training import carla_signs, compose, panorama
 from tls_assist.training.dataset import (VAL_TOWNS, DatasetConfig, list_carla, load_carla_frame, write_data_yaml,
                                          write_origins, yolo_lines)
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES
@@ -201,79 +201,38 @@ def _lines(path: Path) -> list[str]:
     return [line for line in path.read_text().split("\n") if line.strip()] if path.is_file() else []
 
 
-#: Points per box edge carried into the panorama: its projection bends straight edges slightly.
-EDGE_POINTS = 8
-#: A carried box needs this share of its height inside the panorama's rows to stay ground truth.
-MIN_INSIDE = 0.5
-
-
-def panorama_boxes(boxes: np.ndarray, frame_hw: tuple[int, int], stitcher, fov_deg: float) -> np.ndarray:
-    """Pixel boxes (N x 4, x1 y1 x2 y2) of a level frame of ``frame_hw`` with horizontal FOV ``fov_deg``, seen
-    from the rig's optical centre looking ahead, as boxes of ``stitcher``'s panorama: the box around the
-    projections of points along each edge."""
-    from tls_assist.preprocessing.rig import focal_from_fov
-
-    h, w = frame_hw
-    f = focal_from_fov(w, fov_deg)
-    t = np.linspace(0.0, 1.0, EDGE_POINTS)
-    out = np.zeros((len(boxes), 4))
-    for i, (x1, y1, x2, y2) in enumerate(np.asarray(boxes, float)):
-        xs = np.concatenate([x1 + (x2 - x1) * t, x1 + (x2 - x1) * t, np.full_like(t, x1), np.full_like(t, x2)])
-        ys = np.concatenate([np.full_like(t, y1), np.full_like(t, y2), y1 + (y2 - y1) * t, y1 + (y2 - y1) * t])
-        points = [stitcher.panorama_point(((x - w / 2) / f, (y - h / 2) / f, 1.0)) for x, y in zip(xs, ys)]
-        uv = np.array([p for p in points if p is not None])
-        out[i] = (uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max())
-    return out
-
 
 def build_panorama_variant(ds_dir: str | Path, source: str = "val", fov_deg: float | None = None) -> dict:
-    """The held-out frames of ``images/<source>`` as the shipped rig's stitched panorama shows them (the
-    pipeline's own preprocessing: three views re-projected from the frame as the benchmark makes them, BGRA,
-    stitched), labels carried along (:func:`panorama_boxes`; a box with less than ``MIN_INSIDE`` of its height
-    inside the panorama is left out with its origin), as ``images/<source>_panorama`` (PNG) and its
-    ``data_*.yaml``. ``fov_deg``: the frames' FOV, CARLA's default 90 degrees as the benchmark assumes."""
-    from tls_assist.benchmark.frames import SOURCE_FOV_DEG, three_view
-    from tls_assist.config import PreprocessingConfig
-    from tls_assist.preprocessing import GeometricStitcher, Preprocessor
-
-    fov_deg = SOURCE_FOV_DEG if fov_deg is None else float(fov_deg)
+    """The held-out frames of ``images/<source>`` as the shipped rig's stitched panorama shows them
+    (:func:`panorama.as_panorama`: the pipeline's own preprocessing of three views re-projected from the frame),
+    labels and origins carried along (a box mostly outside the panorama is left out with its origin), as
+    ``images/<source>_panorama`` (PNG) and its ``data_*.yaml``. ``fov_deg``: the frames' FOV, CARLA's default 90
+    degrees as the benchmark assumes."""
     ds_dir = Path(ds_dir)
     split = f"{source}_panorama"
     _fresh_split_dirs(ds_dir, source, split)
-    pre_cfg = PreprocessingConfig(colour_order="bgra", dark_below=0.0)  # the frames' pixels, not brightened
-    preprocessor, stitcher = Preprocessor(pre_cfg), GeometricStitcher(pre_cfg)
     n_img, n_box, n_dropped = 0, 0, 0
     for path in sorted((ds_dir / "images" / source).glob("*.jpg")):
         img = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if img is None:
             raise FileNotFoundError(path)
-        prepared = preprocessor.prepare(*three_view(img, pre_cfg.rig, "reproject", fov_deg).views)
-        pano = prepared.image
-        ph, pw = pano.shape[:2]
         h, w = img.shape[:2]
         lines = _lines(ds_dir / "labels" / source / f"{path.stem}.txt")
         tokens = _lines(ds_dir / "origins" / source / f"{path.stem}.txt")
         tokens = tokens if len(tokens) == len(lines) else ["-"] * len(lines)
         rows = [line.split() for line in lines]
-        boxes = np.array([[(float(x) - float(bw) / 2) * w, (float(y) - float(bh) / 2) * h,
-                           (float(x) + float(bw) / 2) * w, (float(y) + float(bh) / 2) * h]
-                          for _, x, y, bw, bh in rows]).reshape(-1, 4)
-        carried = panorama_boxes(boxes, (h, w), stitcher, fov_deg)
-        label_lines, origins = [], []
-        for (cls, *_), token, (x1, y1, x2, y2) in zip(rows, tokens, carried):
-            cy1, cy2 = max(y1, 0.0), min(y2, float(ph))
-            if cy2 - cy1 < MIN_INSIDE * (y2 - y1):
-                n_dropped += 1
-                continue
-            x1, x2 = max(x1, 0.0), min(x2, float(pw))
-            label_lines.append(f"{cls} {(x1 + x2) / 2 / pw:.6f} {(cy1 + cy2) / 2 / ph:.6f} {(x2 - x1) / pw:.6f} "
-                               f"{(cy2 - cy1) / ph:.6f}")
-            origins.append(token)
-        cv2.imwrite(str(ds_dir / "images" / split / f"{path.stem}.png"), cv2.cvtColor(pano, cv2.COLOR_RGB2BGR))
-        (ds_dir / "labels" / split / f"{path.stem}.txt").write_text("".join(f"{line}\n" for line in label_lines))
+        boxes = [((float(x) - float(bw) / 2) * w, (float(y) - float(bh) / 2) * h,
+                  (float(x) + float(bw) / 2) * w, (float(y) + float(bh) / 2) * h) for _, x, y, bw, bh in rows]
+        pano, carried, kept = panorama.as_panorama(img, boxes, fov_deg)
+        ph, pw = pano.shape[:2]
+        cv2.imwrite(str(ds_dir / "images" / split / f"{path.stem}.png"), pano)
+        (ds_dir / "labels" / split / f"{path.stem}.txt").write_text(
+            yolo_lines([(ALL_CLASSES[int(rows[i][0])], b) for i, b in zip(kept, carried)], pw, ph))
         if (ds_dir / "origins" / source).is_dir():
-            write_origins(ds_dir / "origins" / split / f"{path.stem}.txt", origins)
+            write_origins(ds_dir / "origins" / split / f"{path.stem}.txt", [tokens[i] for i in kept])
         n_img += 1
-        n_box += len(label_lines)
+        n_box += len(kept)
+        n_dropped += len(rows) - len(kept)
     write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
-    return {"split": split, "images": n_img, "boxes": n_box, "left_out": n_dropped, "fov_deg": fov_deg}
+    return {"split": split, "images": n_img, "boxes": n_box, "left_out": n_dropped,
+            "fov_deg": panorama.source_fov(fov_deg)}
