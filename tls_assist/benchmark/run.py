@@ -44,8 +44,8 @@ from tls_assist.detection.lamp_look import INPUT_SIDE
 from tls_assist.detection.yolo_decode import decode_yolo
 from tls_assist.errors import ConfigError
 from tls_assist.pipeline import Pipeline
-from tls_assist.types import VIEW_STITCHED
 from tls_assist.preprocessing import GeometricStitcher, Preprocessor
+from tls_assist.types import VIEW_STITCHED
 
 SCHEMA = "tls-assist-bench/1"
 #: Stage keys of ``FrameResult.timings_ms`` in pipeline order ("total" is their sum).

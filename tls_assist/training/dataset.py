@@ -364,7 +364,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
         n_var = max([cfg.variants_per_frame] + [cfg.rare_state_variants.get(c, 0) for c in states])
         rare_idx = [i for i, b in enumerate(fr.boxes) if cfg.rare_state_variants.get(b[0], 0) > cfg.variants_per_frame]
         for v in range(n_var):
-            W, H = fr.image.shape[1], fr.image.shape[0]
+            H, W = fr.image.shape[:2]  # a panorama composite changes them
             rare = [fr.boxes[i] for i in rare_idx]
             frame_image, frame_boxes = fr.image, fr.boxes
             if cfg.yellow_relight_p:

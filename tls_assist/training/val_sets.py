@@ -26,8 +26,8 @@ import cv2
 import numpy as np
 
 from tls_assist.training import carla_signs, compose, panorama
-from tls_assist.training.dataset import (VAL_TOWNS, DatasetConfig, list_carla, load_carla_frame, write_data_yaml,
-                                         write_origins, yolo_lines)
+from tls_assist.training.dataset import (VAL_TOWNS, DatasetConfig, list_carla, load_carla_frame, read_yolo_labels,
+                                         write_data_yaml, write_origins, yolo_lines)
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
 #: Sizes of the resized held-out sets :func:`build_val_variants` writes by default.
@@ -201,7 +201,6 @@ def _lines(path: Path) -> list[str]:
     return [line for line in path.read_text().split("\n") if line.strip()] if path.is_file() else []
 
 
-
 def build_panorama_variant(ds_dir: str | Path, source: str = "val", fov_deg: float | None = None) -> dict:
     """The held-out frames of ``images/<source>`` as the shipped rig's stitched panorama shows them
     (:func:`panorama.as_panorama`: the pipeline's own preprocessing of three views re-projected from the frame),
@@ -217,17 +216,14 @@ def build_panorama_variant(ds_dir: str | Path, source: str = "val", fov_deg: flo
         if img is None:
             raise FileNotFoundError(path)
         h, w = img.shape[:2]
-        lines = _lines(ds_dir / "labels" / source / f"{path.stem}.txt")
+        rows = read_yolo_labels(ds_dir / "labels" / source / f"{path.stem}.txt")
         tokens = _lines(ds_dir / "origins" / source / f"{path.stem}.txt")
-        tokens = tokens if len(tokens) == len(lines) else ["-"] * len(lines)
-        rows = [line.split() for line in lines]
-        boxes = [((float(x) - float(bw) / 2) * w, (float(y) - float(bh) / 2) * h,
-                  (float(x) + float(bw) / 2) * w, (float(y) + float(bh) / 2) * h) for _, x, y, bw, bh in rows]
+        tokens = tokens if len(tokens) == len(rows) else ["-"] * len(rows)
+        boxes = [((x - bw / 2) * w, (y - bh / 2) * h, (x + bw / 2) * w, (y + bh / 2) * h) for _, (x, y, bw, bh) in rows]
         pano, carried, kept = panorama.as_panorama(img, boxes, fov_deg)
-        ph, pw = pano.shape[:2]
         cv2.imwrite(str(ds_dir / "images" / split / f"{path.stem}.png"), pano)
         (ds_dir / "labels" / split / f"{path.stem}.txt").write_text(
-            yolo_lines([(ALL_CLASSES[int(rows[i][0])], b) for i, b in zip(kept, carried)], pw, ph))
+            yolo_lines([(ALL_CLASSES[rows[i][0]], b) for i, b in zip(kept, carried)], pano.shape[1], pano.shape[0]))
         if (ds_dir / "origins" / source).is_dir():
             write_origins(ds_dir / "origins" / split / f"{path.stem}.txt", [tokens[i] for i in kept])
         n_img += 1
