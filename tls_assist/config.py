@@ -148,8 +148,9 @@ class DetectionConfig:
         640, "the same for the stitched panorama (in place of detection.focus_imgsz): the panorama keeps the front "
         "camera's focal length (503 px for LMDrive's rig), so its lights and signs appear about 1.6x as large as "
         "in the 640x380 CARLA frames the detector was trained on, and seen at half size they come back near that "
-        "scale (held-out frames enlarged 1.5x / 2x: lights >= 15 px as accurate as at full resolution, the stage "
-        "about 2x faster; README, Models and figures); 0 = the panorama at full resolution"
+        "scale (on the held-out town as the rig's panorama: the detection stage 2.3x faster on a 2-core CPU, two of "
+        "107 lights and a little light precision lost, six sign false alarms fewer; README, Models and figures); "
+        "0 = the panorama at full resolution"
     )
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")
     rows: float = param(
