@@ -76,8 +76,6 @@ def test_paired_variant_puts_two_frames_side_by_side_with_both_labels(small_buil
 
 
 def test_panorama_variant_is_the_pipeline_panorama_with_the_boxes_carried(small_builds):
-    from tls_assist.types import VIEW_STITCHED
-
     a = small_builds[0]
     vs.build_val_variant(a, "tl_real")
     for source in ("val", "val_tl_real"):
@@ -102,7 +100,6 @@ def test_panorama_variant_is_the_pipeline_panorama_with_the_boxes_carried(small_
             for o in (a / "origins" / split).glob("*.txt"):
                 assert len(o.read_text().splitlines()) == len(after[o.name].splitlines())
         assert yaml.safe_load((a / f"data_{split}.yaml").read_text())["val"] == f"images/{split}"
-    assert VIEW_STITCHED == "stitched"
 
 
 def test_frames_of_two_sizes_cannot_be_paired_and_say_which(tmp_path):

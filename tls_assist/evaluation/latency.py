@@ -119,10 +119,11 @@ def available_backends() -> tuple[list[str], list[str]]:
     return backends, notes
 
 
-def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float, threads: int,
-                  backend: str = "onnxruntime-cpu", classifiers: Sequence[str] = (), rows: float = 1.0,
-                  options: StageOptions = StageOptions()):
-    """The detection stage as the pipeline builds it: ``rows`` = ``detection.rows``, ``options`` its layers."""
+def make_stages(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float, threads: int,
+                backend: str = "onnxruntime-cpu", classifiers: Sequence[str] = (), rows: float = 1.0,
+                options: StageOptions = StageOptions()):
+    """The detection stages as the pipeline builds them, over one session: (single frames, the stitched
+    panorama), the same object when their options agree. ``rows`` = ``detection.rows``, ``options`` the layers."""
     from tls_assist.detection import CropClassifier, OnnxDetector, detection_stage
     from tls_assist.detection.crop_classifier import proposal_thresholds
 
@@ -137,7 +138,9 @@ def make_detector(model: str | Path, thresholds: Mapping[str, float], imgsz: int
                        threads=threads, backend=engine, provider=provider, rows=rows)
     if engine == "onnxruntime" and det.provider != provider:
         raise RuntimeError("onnxruntime fell back to the CPU")
-    return detection_stage(det, second, thresholds, nms_iou, options)
+    single = detection_stage(det, second, thresholds, nms_iou, options)
+    pano = options.for_panorama()
+    return single, single if pano == options else detection_stage(det, second, thresholds, nms_iou, pano)
 
 
 def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -> np.ndarray:
@@ -166,11 +169,9 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
     for backend in backends:
         for n_threads in (threads if backend != "onnxruntime-cuda" else threads[:1]):
             try:
-                det = make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, rows, options)
                 # the panorama is seen as the pipeline sees a stitched one (detection.panorama_focus_imgsz)
-                pano = det if options.for_panorama() == options or PANORAMA_NAME not in inputs else \
-                    make_detector(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, rows,
-                                  options.for_panorama())
+                det, pano = make_stages(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, rows,
+                                        options)
             except Exception as exc:  # a backend that cannot load the model is a note, not a failure
                 notes.append(f"{backend} (threads {n_threads}) skipped: {exc}")
                 break
