@@ -12,7 +12,7 @@ from tls_assist.preprocessing import to_rgb
 SHAPES = {"front": (900, 1200, 4), "left": (300, 400, 4), "right": (300, 400, 4)}
 
 
-@pytest.mark.parametrize("method", ["reproject", "crop"])
+@pytest.mark.parametrize("method", ["reproject", "surround", "crop"])
 def test_views_have_the_lmdrive_sizes_in_bgra(method, example_frames):
     tick = load_three_views(example_frames[:2], method=method)[1]
     assert tick.source == example_frames[1].name
@@ -21,7 +21,7 @@ def test_views_have_the_lmdrive_sizes_in_bgra(method, example_frames):
         assert (view[..., 3] == 255).all(), "alpha must be opaque as in CARLA's buffers"
 
 
-@pytest.mark.parametrize("method", ["reproject", "crop"])
+@pytest.mark.parametrize("method", ["reproject", "surround", "crop"])
 def test_channel_order_is_bgra(method):
     flat = three_view(np.full((380, 640, 3), (10, 20, 30), np.uint8), method=method)
     for view in flat.views:
@@ -42,6 +42,29 @@ def test_reprojection_keeps_the_centre_and_follows_the_rig():
     assert left_real[:, 300:].mean() > 0.5 and left_real[:, :150].mean() < 0.05
     right_real = (tick.right[:, :, :3] != tick.right[0, -1, :3]).any(axis=2)
     assert right_real[:, :100].mean() > 0.5 and right_real[:, 250:].mean() < 0.05
+
+
+def test_surround_takes_the_side_views_from_the_next_frames(tmp_path):
+    rng = np.random.default_rng(1)
+    paths = []
+    for i in range(3):
+        frame = cv2.GaussianBlur(rng.integers(0, 256, (380, 640, 3), dtype=np.uint8), (0, 0), 3)
+        paths.append(tmp_path / f"{i}.png")
+        cv2.imwrite(str(paths[-1]), frame)
+    frames = [cv2.imread(str(p)) for p in paths]
+    ticks = load_three_views(paths, method="surround")
+    # each side camera looks along its source's axis: the centre of the side view is the source's centre
+    for i, tick in enumerate(ticks):
+        for view, source in ((tick.left, frames[(i + 1) % 3]), (tick.right, frames[(i + 2) % 3])):
+            np.testing.assert_allclose(view[149:151, 199:201, :3].mean((0, 1)),
+                                       source[189:191, 319:321].mean((0, 1)), atol=6)
+    np.testing.assert_array_equal(ticks[0].front, load_three_views(paths[:1])[0].front)
+
+
+def test_surround_fills_the_side_views():
+    reprojected, surround = coverage(RigConfig()), coverage(RigConfig(), method="surround")
+    assert surround["front"] == reprojected["front"]
+    assert surround["left"] > 1.5 * reprojected["left"] and surround["right"] > 1.5 * reprojected["right"]
 
 
 def test_coverage_is_a_share_per_view():

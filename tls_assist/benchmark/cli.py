@@ -102,7 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--stitch-runs", type=int, default=200, metavar="N", help="runs of the stitching micro-bench")
     g.add_argument("--frames-dir", type=Path, metavar="DIR", help="CARLA frames (*.jpg; default examples/carla)")
     g.add_argument("--three-view", choices=METHODS, default="reproject",
-                   help="how the side views are made from the single-camera frames (default reproject)")
+                   help="how the three views are made from the single-camera frames: reproject (each from "
+                        "the one frame), surround (the side views from the next two frames, so that they hold "
+                        "real content), crop (default reproject; see tls_assist/benchmark/frames.py)")
     g.add_argument("--source-fov", type=float, default=SOURCE_FOV_DEG, metavar="DEG",
                    help=f"horizontal FOV assumed for the source frames (default {SOURCE_FOV_DEG:g})")
     o = parser.add_argument_group("output")

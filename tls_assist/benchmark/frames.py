@@ -9,6 +9,11 @@ centre) exist in this repository. The benchmark therefore SYNTHESISES them from 
   the source camera sees a ray, the pixel is real image content; every other pixel (the outer parts of the side
   views, the top and bottom strips of the taller front view) is padding in the frame's mean colour. With a
   90-degree source the panorama has real content over about +-45 degrees of azimuth.
+- ``surround``: the front view as in ``reproject``; each side view re-projected from another frame (the next
+  two of the folder, in order) as if that frame's camera looked along the side camera's axis. The side views
+  then hold real content nearly everywhere, as the agent's do (in ``reproject`` they are 70 % padding, which no
+  detector window ever opens on), at the price of three scenes meeting at the seams. Timing-realistic; the
+  scene is not one place.
 - ``crop``: the simple variant: front = the whole frame resized to 1200x900 (aspect changed), left / right =
   the left / right thirds of the frame resized to 400x300. Not geometrically consistent with the rig.
 
@@ -18,7 +23,7 @@ conversion exactly as the agent loop pays it. Building the views is not timed.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Sequence
@@ -34,7 +39,9 @@ from tls_assist.preprocessing.rig import Camera, rig_cameras
 EXAMPLE_DIR = Path(__file__).resolve().parents[2] / "examples" / "carla"
 #: CARLA's default camera FOV, assumed for the example frames (the data set does not record it).
 SOURCE_FOV_DEG = 90.0
-METHODS = ("reproject", "crop")
+METHODS = ("reproject", "surround", "crop")
+#: The rig's views in ``Pipeline.step``'s order.
+VIEWS = ("front", "left", "right")
 
 
 @dataclass(frozen=True)
@@ -98,40 +105,60 @@ def crop_views(source_bgr: np.ndarray, rig: RigConfig) -> tuple[np.ndarray, np.n
     return front, left, right
 
 
+def _check_frame(frame) -> None:
+    if not (isinstance(frame, np.ndarray) and frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8):
+        raise InputError(f"source frame must be an H x W x 3 uint8 BGR array, got {getattr(frame, 'shape', frame)}")
+
+
+def _targets(rig: RigConfig, method: str) -> dict[str, Camera]:
+    """The camera each view is rendered as from its source frame: the rig's, or (``surround``) the side cameras
+    turned to look along their source's axis."""
+    cams = rig_cameras(rig)
+    if method == "surround":
+        cams = {n: c if n == "front" else replace(c, yaw_deg=0.0) for n, c in cams.items()}
+    return cams
+
+
 def three_view(source_bgr: np.ndarray, rig: RigConfig | None = None, method: str = "reproject",
-               source_fov_deg: float = SOURCE_FOV_DEG, name: str = "") -> ThreeView:
-    """One BGR frame -> the rig's three BGRA views (see the module docstring for ``method``)."""
+               source_fov_deg: float = SOURCE_FOV_DEG, name: str = "",
+               sides: tuple[np.ndarray, np.ndarray] | None = None) -> ThreeView:
+    """One BGR frame -> the rig's three BGRA views (see the module docstring for ``method``); ``sides``: the
+    (left, right) source frames of ``surround`` (default: ``source_bgr`` for both)."""
     rig = rig or RigConfig()
     if method not in METHODS:
         raise InputError(f"unknown three-view method {method!r}; expected one of {', '.join(METHODS)}")
-    if not (isinstance(source_bgr, np.ndarray) and source_bgr.ndim == 3 and source_bgr.shape[2] == 3
-            and source_bgr.dtype == np.uint8):
-        raise InputError(f"source frame must be an H x W x 3 uint8 BGR array, got {getattr(source_bgr, 'shape', source_bgr)}")
+    for frame in (source_bgr, *(sides or ())):
+        _check_frame(frame)
     if method == "crop":
         front, left, right = crop_views(source_bgr, rig)
     else:
-        cams = rig_cameras(rig)
-        front, left, right = (reproject(source_bgr, cams[n], source_fov_deg)[0] for n in ("front", "left", "right"))
+        sources = dict(zip(VIEWS, (source_bgr, *(sides if method == "surround" and sides else (source_bgr,) * 2))))
+        cams = _targets(rig, method)
+        front, left, right = (reproject(sources[n], cams[n], source_fov_deg)[0] for n in VIEWS)
     return ThreeView(name, _bgra(front), _bgra(left), _bgra(right))
 
 
 def coverage(rig: RigConfig | None = None, source_size: tuple[int, int] = (380, 640),
-             source_fov_deg: float = SOURCE_FOV_DEG) -> dict[str, float]:
+             source_fov_deg: float = SOURCE_FOV_DEG, method: str = "reproject") -> dict[str, float]:
     """Share of each synthetic view's pixels that is real source content (the rest is padding)."""
-    cams = rig_cameras(rig or RigConfig())
+    cams = _targets(rig or RigConfig(), method)
     h, w = source_size
     dummy = np.zeros((h, w, 3), np.uint8)
-    return {n: round(reproject(dummy, cams[n], source_fov_deg)[1], 3) for n in ("front", "left", "right")}
+    return {n: round(reproject(dummy, cams[n], source_fov_deg)[1], 3) for n in VIEWS}
 
 
 def load_three_views(paths: Sequence[str | Path] | None = None, rig: RigConfig | None = None,
                      method: str = "reproject", source_fov_deg: float = SOURCE_FOV_DEG) -> list[ThreeView]:
-    """Three-view BGRA ticks from real frames (default: every frame in ``examples/carla``)."""
+    """Three-view BGRA ticks from real frames (default: every frame in ``examples/carla``); ``surround`` takes
+    each tick's side views from the next two frames, in order, wrapping around."""
     paths = list(paths) if paths is not None else example_frames()
-    out = []
+    frames = []
     for path in paths:
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if bgr is None:
             raise InputError(f"cannot read image {path}")
-        out.append(three_view(bgr, rig, method, source_fov_deg, name=Path(path).name))
-    return out
+        frames.append(bgr)
+    n = len(frames)
+    return [three_view(bgr, rig, method, source_fov_deg, name=Path(path).name,
+                       sides=(frames[(i + 1) % n], frames[(i + 2) % n]))
+            for i, (path, bgr) in enumerate(zip(paths, frames))]

@@ -422,8 +422,8 @@ def run_benchmark(options: BenchOptions, log: Log = _quiet,
             "frames": [p.name for p in sources], "folder": str(sources[0].parent), "source_hw": list(cv2.imread(
                 str(sources[0])).shape[:2]),
             "method": options.method, "source_fov_deg": options.source_fov_deg,
-            "real_content_share": coverage(base.preprocessing.rig, source_fov_deg=options.source_fov_deg)
-            if options.method == "reproject" else None,
+            "real_content_share": coverage(base.preprocessing.rig, source_fov_deg=options.source_fov_deg,
+                                           method=options.method) if options.method != "crop" else None,
             "views_hwc": {n: list(v.shape) for n, v in zip(("front", "left", "right"), views[0].views)},
             "colour_order": "bgra",
             "note": "synthetic three-view ticks made from real single-camera CARLA frames (no real LMDrive "
