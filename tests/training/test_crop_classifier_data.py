@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from tls_assist.errors import ModelError
-from tls_assist.training.crop_classifier import (CROP_SIZE, FAMILIES, _part, collect_crops, confusion,
-                                                 real_light_crops)
+from tls_assist.training.crop_classifier import (CROP_SIZE, FAMILIES, POLE_HEIGHTS, POLE_WIDTHS, _on_its_pole,
+                                                 _part, collect_crops, confusion, real_light_crops)
 from tls_assist.training.dataset import default_data_root
 from tls_assist.types import ALL_CLASSES, Detection
 
@@ -188,3 +188,28 @@ def test_parts_of_other_family_objects_become_backgrounds_inside_them(tmp_path, 
         part = _part(other, rng)
         assert other[0] <= part[0] < part[2] <= other[2] and other[1] <= part[1] < part[3] <= other[3]
         assert 0.3 - 1e-9 <= (part[3] - part[1]) / 30 <= 0.8 + 1e-9
+
+
+@pytest.mark.parametrize("family, asked, made", [("lights", 0, 0), ("lights", 2, 2), ("signs", 2, 0)])
+def test_signs_on_their_poles_become_light_backgrounds(tmp_path, family, asked, made):
+    # a red light at x 315..327, y 70..100 and a yield sign at x 485..515, y 185..215
+    images, labels = one_image_dataset(
+        tmp_path, np.full((380, 640, 3), 90, np.uint8),
+        f"{ALL_CLASSES.index('red')} {321 / 640} {85 / 380} {12 / 640} {30 / 380}\n"
+        f"{ALL_CLASSES.index('yield')} {500 / 640} {200 / 380} {30 / 640} {30 / 380}\n")
+    classes = FAMILIES[family]
+    _, y, counts = collect_crops(images, labels, classes, None, np.random.default_rng(0), copies=1, jitter=0.0,
+                                 random_backgrounds=0, other_family_poles=asked)
+    assert counts.get("sign_on_pole", 0) == made
+    assert (y == classes.index("background")).sum() == 1 + made
+
+
+def test_a_sign_on_its_pole_is_boxed_like_a_head_below_it():
+    sign = (485.0, 185.0, 515.0, 215.0)
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        x1, y1, x2, y2 = _on_its_pole(sign, rng)
+        assert (x1 + x2) / 2 == pytest.approx(500.0)
+        assert POLE_WIDTHS[0] - 1e-9 <= (x2 - x1) / 30 <= POLE_WIDTHS[1] + 1e-9
+        assert POLE_HEIGHTS[0] - 1e-9 <= (y2 - y1) / 30 <= POLE_HEIGHTS[1] + 1e-9
+        assert abs(y1 - 185.0) <= 3.0 + 1e-9 and y2 > 215.0  # from the sign's top down its pole

@@ -16,7 +16,9 @@ held-out town with held-out GTSRB tracks for the report), all cut by the same ``
   the other family (a sign proposed on a traffic light's lit lamp: on the held-out town 3 of the shipped
   stage's 9 sign false alarms), the labelled objects of the other family (with ``other_family_parts`` > 0 also
   boxes on a part of each: a lamp is no sign, a piece of a sign's red rim no light; on the held-out town one
-  light false alarm is a red box on half a speed_90), random boxes away from any object, and
+  light false alarm is a red box on half a speed_90; with ``other_family_poles`` > 0, for the light classifier,
+  head-shaped boxes from a sign's top down its pole: the detector boxes a small sign on its pole as a red head,
+  on the held-out town as the rig's panorama 7 of the 23 light false alarms), random boxes away from any object, and
   (lights, ``colour_spots_per_image``) head-shaped boxes around lamp-coloured spots that are not a labelled
   light (:mod:`tls_assist.training.negatives`): tail lights, windows, hydrants, sign rims, and
   (``windows_per_image``) windows painted into the image, a framed grid of bright panes in any hue. The
@@ -63,9 +65,13 @@ REAL_COPIES = 2  # each real photo twice (once jittered): ~1/3 of the light posi
 RECIPE = {"crop_size": CROP_SIZE, "context": CONTEXT, "jitter": JITTER, "positive_copies": POSITIVE_COPIES,
           "epochs": 14, "batch": 128, "lr": 2e-3, "weight_decay": 1e-4, "hard_negative_conf": 0.05,
           "random_backgrounds_per_image": 1, "colour_spots_per_image": 0, "windows_per_image": 0,
-          "background_hue_rotation": 0.0, "other_family_proposals": 0, "other_family_parts": 0}
+          "background_hue_rotation": 0.0, "other_family_proposals": 0, "other_family_parts": 0,
+          "other_family_poles": 0}
 #: A part of an object: each side this share of the object's, drawn uniformly.
 PART_SIDES = (0.3, 0.8)
+#: A sign on its pole boxed as a head: the box's height in sign heights, and its width in sign widths (uniform).
+POLE_HEIGHTS = (1.8, 3.0)
+POLE_WIDTHS = (0.8, 1.2)
 
 
 def _read_labels(path: Path, w: int, h: int) -> list[tuple[str, tuple[float, float, float, float]]]:
@@ -91,16 +97,26 @@ def _part(box, rng: np.random.Generator) -> tuple[float, float, float, float]:
     return (x, y, x + w, y + h)
 
 
+def _on_its_pole(box, rng: np.random.Generator) -> tuple[float, float, float, float]:
+    """A head-shaped box around a sign and the pole below it: the sign's width, from its top down."""
+    x1, y1, x2, y2 = box
+    cx, w = (x1 + x2) / 2, (x2 - x1) * rng.uniform(*POLE_WIDTHS)
+    top = y1 - rng.uniform(-0.1, 0.1) * (y2 - y1)
+    return (cx - w / 2, top, cx + w / 2, top + (y2 - y1) * rng.uniform(*POLE_HEIGHTS))
+
+
 def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], detector, rng: np.random.Generator,
                   copies: int, jitter: float, colour_spots: int = 0, windows: int = 0,
                   random_backgrounds: int = RECIPE["random_backgrounds_per_image"],
                   other_family_proposals: int = RECIPE["other_family_proposals"],
-                  other_family_parts: int = RECIPE["other_family_parts"]) -> tuple[np.ndarray, np.ndarray, dict]:
+                  other_family_parts: int = RECIPE["other_family_parts"],
+                  other_family_poles: int = RECIPE["other_family_poles"]) -> tuple[np.ndarray, np.ndarray, dict]:
     """(N, 3, S, S) float16 crops, (N,) indices into ``classes`` (whose last entry is ``background``), and
     counts of where they came from. ``other_family_proposals``: background crops (the first as proposed, the
     rest jittered) per detector proposal of the family that lies on an object of the other family only.
     ``other_family_parts``: background crops per labelled object of the other family, each of a random part
-    of it (:func:`_part`)."""
+    of it (:func:`_part`). ``other_family_poles``: background crops per labelled sign, for the light classifier,
+    each of the sign and its pole boxed as a head (:func:`_on_its_pole`)."""
     family = set(classes) - {BACKGROUND}
     background = list(classes).index(BACKGROUND)
     crops, labels = [], []
@@ -113,6 +129,9 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
         counts["other_family_proposal"] = 0
     if other_family_parts:
         counts["other_family_part"] = 0
+    poles = other_family_poles if family <= set(LIGHT_STATES) else 0
+    if poles:
+        counts["sign_on_pole"] = 0
     files = sorted(p for p in images_dir.iterdir() if p.suffix.lower() in (".jpg", ".png"))
     if not files:
         raise ModelError(f"no images in {images_dir}")
@@ -140,6 +159,10 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
                 boxes.append(_part(box, rng))
                 cls.append(background)
                 counts["other_family_part"] += 1
+            for _ in range(poles):
+                boxes.append(_on_its_pole(box, rng))
+                cls.append(background)
+                counts["sign_on_pole"] += 1
         if detector is not None:
             for d in detector.detect(image):
                 if d.cls not in family:
@@ -371,6 +394,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="background crops per labelled object of the other family, each of a random part of it "
                          "(a lamp of a head, a piece of a sign's rim; sides 0.3-0.8 of the object's; default "
                          f"{RECIPE['other_family_parts']} = none)")
+    ap.add_argument("--other-family-poles", type=int, default=RECIPE["other_family_poles"],
+                    help="lights only: background crops per labelled sign of the sign and its pole boxed as a head "
+                         f"(default {RECIPE['other_family_poles']} = none)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, default=RECIPE["epochs"])
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -406,7 +432,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              windows if train else 0,
                              a.random_backgrounds if train else RECIPE["random_backgrounds_per_image"],
                              a.other_family_proposals if train else min(1, a.other_family_proposals),
-                             a.other_family_parts if train else min(1, a.other_family_parts))
+                             a.other_family_parts if train else min(1, a.other_family_parts),
+                             a.other_family_poles if train else min(1, a.other_family_poles))
 
     data = {s: crops_of(s) for s in ("train", "val")}
     real = a.family == "lights" and a.real_crops != "none"
@@ -427,7 +454,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = {"recipe": {**RECIPE, "family": a.family, "epochs": a.epochs, "colour_spots_per_image": spots,
                          "windows_per_image": windows, "random_backgrounds_per_image": a.random_backgrounds,
                          "other_family_proposals": a.other_family_proposals,
-                         "other_family_parts": a.other_family_parts,
+                         "other_family_parts": a.other_family_parts, "other_family_poles": a.other_family_poles,
                          "background_hue_rotation": background_hue, "seed": a.seed, "classes": list(classes),
                          "colour_augment": COLOUR_AUGMENT[a.family], "dataset": str(a.dataset),
                          "detector": str(a.detector), "real_crops": a.real_crops if real else "none",
