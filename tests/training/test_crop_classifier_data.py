@@ -37,6 +37,15 @@ def one_image_dataset(tmp_path, rgb, label_lines):
     return images, labels
 
 
+def light_and_sign_dataset(tmp_path):
+    """One grey 640 x 380 frame with a red light at x 315..327, y 70..100 and a yield sign at x 485..515,
+    y 185..215."""
+    return one_image_dataset(
+        tmp_path, np.full((380, 640, 3), 90, np.uint8),
+        f"{ALL_CLASSES.index('red')} {321 / 640} {85 / 380} {12 / 640} {30 / 380}\n"
+        f"{ALL_CLASSES.index('yield')} {500 / 640} {200 / 380} {30 / 640} {30 / 380}\n")
+
+
 def test_collect_crops_labels_every_source(tmp_path, example_frames):
     images, labels = tmp_path / "images", tmp_path / "labels"
     images.mkdir()
@@ -158,11 +167,7 @@ class SignOnALight:
 
 @pytest.mark.parametrize("asked, on_light", [(0, None), (1, 1), (4, 4)])
 def test_sign_proposals_on_a_light_become_backgrounds_when_asked(tmp_path, asked, on_light):
-    # a red light at x 315..327, y 70..100 and a yield sign far from it, in a 640 x 380 frame
-    images, labels = one_image_dataset(
-        tmp_path, np.full((380, 640, 3), 90, np.uint8),
-        f"{ALL_CLASSES.index('red')} {321 / 640} {85 / 380} {12 / 640} {30 / 380}\n"
-        f"{ALL_CLASSES.index('yield')} {500 / 640} {200 / 380} {30 / 640} {30 / 380}\n")
+    images, labels = light_and_sign_dataset(tmp_path)
     _, y, counts = collect_crops(images, labels, CLASSES, SignOnALight(), np.random.default_rng(0), copies=1,
                                  jitter=0.1, random_backgrounds=0, other_family_proposals=asked)
     assert counts["hard_negative"] == 1  # the far proposal, whatever is asked
@@ -172,11 +177,7 @@ def test_sign_proposals_on_a_light_become_backgrounds_when_asked(tmp_path, asked
 
 @pytest.mark.parametrize("family, asked", [("lights", 0), ("lights", 3), ("signs", 2)])
 def test_parts_of_other_family_objects_become_backgrounds_inside_them(tmp_path, family, asked):
-    # a red light at x 315..327, y 70..100 and a yield sign at x 485..515, y 185..215
-    images, labels = one_image_dataset(
-        tmp_path, np.full((380, 640, 3), 90, np.uint8),
-        f"{ALL_CLASSES.index('red')} {321 / 640} {85 / 380} {12 / 640} {30 / 380}\n"
-        f"{ALL_CLASSES.index('yield')} {500 / 640} {200 / 380} {30 / 640} {30 / 380}\n")
+    images, labels = light_and_sign_dataset(tmp_path)
     classes = FAMILIES[family]
     _, y, counts = collect_crops(images, labels, classes, None, np.random.default_rng(0), copies=1, jitter=0.0,
                                  random_backgrounds=0, other_family_parts=asked)
@@ -192,11 +193,7 @@ def test_parts_of_other_family_objects_become_backgrounds_inside_them(tmp_path, 
 
 @pytest.mark.parametrize("family, asked, made", [("lights", 0, 0), ("lights", 2, 2), ("signs", 2, 0)])
 def test_signs_on_their_poles_become_light_backgrounds(tmp_path, family, asked, made):
-    # a red light at x 315..327, y 70..100 and a yield sign at x 485..515, y 185..215
-    images, labels = one_image_dataset(
-        tmp_path, np.full((380, 640, 3), 90, np.uint8),
-        f"{ALL_CLASSES.index('red')} {321 / 640} {85 / 380} {12 / 640} {30 / 380}\n"
-        f"{ALL_CLASSES.index('yield')} {500 / 640} {200 / 380} {30 / 640} {30 / 380}\n")
+    images, labels = light_and_sign_dataset(tmp_path)
     classes = FAMILIES[family]
     _, y, counts = collect_crops(images, labels, classes, None, np.random.default_rng(0), copies=1, jitter=0.0,
                                  random_backgrounds=0, other_family_poles=asked)
