@@ -25,7 +25,7 @@ def _parser() -> argparse.ArgumentParser:
     def common(q: argparse.ArgumentParser) -> None:
         q.add_argument("--rig", choices=["front", "lmdrive"], default="front",
                        help="front: one 960x540 60-degree camera (default); lmdrive: LMDrive's three cameras "
-                            "(1200x900 + 2 x 400x300, FOV 100), stitched by the pipeline (about 3x slower)")
+                            "(1200x900 + 2 x 400x300, FOV 100), stitched by the pipeline (about 1.4x slower on 2 cores)")
         q.add_argument("--model", metavar="FILE", help="ONNX detector (default: the shipped model)")
         q.add_argument("--config", metavar="FILE", help="pipeline YAML config for the tls-assist agents")
         q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
