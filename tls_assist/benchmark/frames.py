@@ -132,7 +132,8 @@ def three_view(source_bgr: np.ndarray, rig: RigConfig | None = None, method: str
     if method == "crop":
         front, left, right = crop_views(source_bgr, rig)
     else:
-        sources = dict(zip(VIEWS, (source_bgr, *(sides if method == "surround" and sides else (source_bgr,) * 2))))
+        left, right = sides if method == "surround" and sides else (source_bgr, source_bgr)
+        sources = dict(zip(VIEWS, (source_bgr, left, right)))
         cams = _targets(rig, method)
         front, left, right = (reproject(sources[n], cams[n], source_fov_deg)[0] for n in VIEWS)
     return ThreeView(name, _bgra(front), _bgra(left), _bgra(right))

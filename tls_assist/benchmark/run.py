@@ -34,7 +34,8 @@ import numpy as np
 from tls_assist.benchmark import machine as machine_info
 from tls_assist.benchmark import paper_models
 from tls_assist.benchmark.compute_floor import compute_floor
-from tls_assist.benchmark.frames import SOURCE_FOV_DEG, ThreeView, coverage, example_frames, load_three_views
+from tls_assist.benchmark.frames import (SOURCE_FOV_DEG, VIEWS, ThreeView, coverage, example_frames,
+                                         load_three_views)
 from tls_assist.benchmark.stats import summary
 from tls_assist.config import DEFAULT_MODEL, SHIPPED, PipelineConfig, load_config
 from tls_assist.detection import (FocusDetector, LampLookDetector, OnnxDetector, TwoStageDetector, first_pass_input,
@@ -424,7 +425,7 @@ def run_benchmark(options: BenchOptions, log: Log = _quiet,
             "method": options.method, "source_fov_deg": options.source_fov_deg,
             "real_content_share": coverage(base.preprocessing.rig, source_fov_deg=options.source_fov_deg,
                                            method=options.method) if options.method != "crop" else None,
-            "views_hwc": {n: list(v.shape) for n, v in zip(("front", "left", "right"), views[0].views)},
+            "views_hwc": {n: list(v.shape) for n, v in zip(VIEWS, views[0].views)},
             "colour_order": "bgra",
             "note": "synthetic three-view ticks made from real single-camera CARLA frames (no real LMDrive "
                     "three-view captures here); see tls_assist/benchmark/frames.py",
