@@ -11,9 +11,8 @@ centre) exist in this repository. The benchmark therefore SYNTHESISES them from 
   90-degree source the panorama has real content over about +-45 degrees of azimuth.
 - ``surround``: the front view as in ``reproject``; each side view re-projected from another frame (the next
   two of the folder, in order) as if that frame's camera looked along the side camera's axis. The side views
-  then hold real content nearly everywhere, as the agent's do (in ``reproject`` they are 70 % padding, which no
-  detector window ever opens on), at the price of three scenes meeting at the seams. Timing-realistic; the
-  scene is not one place.
+  then hold real content as the agent's do (56 % of their pixels against 29 % in ``reproject``), at the price of
+  three scenes meeting at the seams: realistic for timing, but the scene is not one place.
 - ``crop``: the simple variant: front = the whole frame resized to 1200x900 (aspect changed), left / right =
   the left / right thirds of the frame resized to 400x300. Not geometrically consistent with the rig.
 
