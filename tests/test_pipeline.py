@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from factories import at
 
-from tls_assist.config import load_config
+from tls_assist.config import DEFAULT_MODEL, INT8_7BIT_MODEL, INT8_MODEL, load_config
 from tls_assist.pipeline import Pipeline, parse_replay_record
 from tls_assist.errors import InputError
 
@@ -223,10 +223,11 @@ def test_the_second_look_follows_the_config(overrides, looks):
     ({"detection.focus_imgsz": 960}, 960, 640),
     ({"detection.focus_imgsz": 640}, 640, 640),
 ])
-def test_the_stitched_panorama_is_seen_by_its_own_stages(overrides, single, panorama):
-    from tls_assist.detection import FocusDetector, OnnxDetector, layer
+def test_the_stitched_panorama_is_seen_by_its_own_stages(monkeypatch, overrides, single, panorama):
+    from tls_assist.detection import CoarsePassDetector, FocusDetector, OnnxDetector, cpu_features, layer
     from tls_assist.types import VIEW_FALLBACK, VIEW_SINGLE, VIEW_STITCHED
 
+    monkeypatch.setattr(cpu_features, "has_int8_dot_product", lambda flags=None: True)  # one build for both views
     pipeline = Pipeline.from_config(None, **overrides)
     sizes = {}
     for view in (VIEW_SINGLE, VIEW_FALLBACK, VIEW_STITCHED):
@@ -237,7 +238,30 @@ def test_the_stitched_panorama_is_seen_by_its_own_stages(overrides, single, pano
     pano, frame = pipeline.detectors_for(VIEW_STITCHED), pipeline.detectors
     assert layer(pano["lights"], OnnxDetector) is layer(frame["lights"], OnnxDetector)
     assert pano["lights"] is pano["signs"]
-    assert (pano is frame) == (single == panorama)
+    # the coarse pass for very large objects sees single frames only
+    assert layer(frame["lights"], CoarsePassDetector) is not None and layer(pano["lights"], CoarsePassDetector) is None
+
+
+@pytest.mark.parametrize("int8_dot_product, overrides, single, panorama", [
+    (True, {}, INT8_MODEL, INT8_MODEL),
+    (False, {}, DEFAULT_MODEL, INT8_7BIT_MODEL),  # auto: the 7-bit build where the panorama's speed target binds
+    (False, {"detection.int8": "always"}, INT8_7BIT_MODEL, INT8_7BIT_MODEL),
+    (False, {"detection.int8": "never"}, DEFAULT_MODEL, DEFAULT_MODEL),
+    (False, {"preprocessing.multi_view": False}, DEFAULT_MODEL, DEFAULT_MODEL),  # never stitches: no second build
+    (True, {"detection.int8": "never"}, DEFAULT_MODEL, DEFAULT_MODEL),
+])
+def test_each_view_runs_the_build_detection_int8_picks(monkeypatch, int8_dot_product, overrides, single, panorama):
+    from tls_assist.detection import OnnxDetector, cpu_features, layer
+    from tls_assist.types import VIEW_STITCHED
+
+    monkeypatch.setattr(cpu_features, "has_int8_dot_product", lambda flags=None: int8_dot_product)
+    pipeline = Pipeline.from_config(None, **overrides)
+    builds = {view: {family: layer(stage, OnnxDetector) for family, stage in stages.items()}
+              for view, stages in (("single", pipeline.detectors), ("stitched", pipeline.detectors_for(VIEW_STITCHED)))}
+    assert builds["single"]["lights"].path == single and builds["stitched"]["lights"].path == panorama
+    for sessions in builds.values():  # the fused model runs once per frame for both families, in each view
+        assert sessions["lights"] is sessions["signs"]
+    assert (builds["single"]["lights"] is builds["stitched"]["lights"]) == (single == panorama)
 
 
 def test_a_stitched_frame_goes_to_the_panorama_stages_and_a_single_one_does_not():

@@ -120,8 +120,10 @@ class DetectionConfig:
     )
     int8: str = param(
         "auto", "which build of the shipped model onnxruntime runs on the CPU: auto = int8 where the CPU has int8 "
-        "dot-product instructions (VNNI, AMX), float elsewhere; always = int8 on every CPU (elsewhere the 7-bit "
-        "build: about 1.3x faster than float there, one light false alarm more on the held-out town); never = float",
+        "dot-product instructions (VNNI, AMX); elsewhere the 7-bit int8 build for the stitched panorama (about 1.3x "
+        "faster than float there and as accurate on the held-out town seen as the rig's panorama) and float for "
+        "single frames (where the 7-bit build costs about two lights and two false alarms on the held-out town); "
+        "always = int8 for every frame (the 7-bit build on CPUs without the instructions); never = float",
         ("auto", "always", "never")
     )
     threads: int = param(0, "CPU threads of the inference session; 0 lets the backend choose")
@@ -129,7 +131,8 @@ class DetectionConfig:
     coarse_factor: int = param(
         8, "a second pass over the frame shrunk this many times more than the first finds objects too large for "
         "it (over ~200 px tall at the first pass's scale, e.g. in a photo taken at a crossing); its large "
-        "detections join the first pass's, in place of its less confident boxes on the same object; 0 = off"
+        "detections join the first pass's, in place of its less confident boxes on the same object; single frames "
+        "only (in the stitched panorama such an object would be under ~1.5 m from the camera); 0 = off"
     )
     min_imgsz: int = param(
         640, "frames whose longest side is shorter are also seen enlarged toward it (at most 2x, the training "
@@ -174,13 +177,14 @@ class DetectionConfig:
         "confidence threshold per sign class",
     )
 
-    def model_file(self, model: str) -> str:
-        """The file a ``light_model`` / ``sign_model`` value names: ``shipped`` becomes, for onnxruntime on the
-        CPU, the int8 build on a CPU with int8 dot-product instructions (about 1.5x faster there, float's accuracy)
-        and the float build on the others, where int8 costs a light false alarm on the held-out town
-        (``detection.int8`` auto; ``always``: the 7-bit int8 build there, whose sums cannot saturate their int16
-        kernels, see ``detection/cpu_features.py``; ``never``: float). OpenVINO runs float (bf16 on AMX CPUs,
-        faster than its int8 path) and so do GPUs."""
+    def model_file(self, model: str, stitched: bool = False) -> str:
+        """The file a ``light_model`` / ``sign_model`` value names for single frames, or for the stitched panorama
+        (``stitched``): ``shipped`` becomes, for onnxruntime on the CPU, the int8 build on a CPU with int8
+        dot-product instructions (about 1.5x faster there, float's accuracy); on the others, where int8 sums in
+        int16 kernels that can saturate (``detection/cpu_features.py``), the 7-bit int8 build, whose sums cannot,
+        for the panorama (the speed target binds there, and on the held-out panoramas it is as accurate) and float
+        for single frames (``detection.int8`` auto; ``always``: the int8 builds for both; ``never``: float).
+        OpenVINO runs float (bf16 on AMX CPUs, faster than its int8 path) and so do GPUs."""
         if model != SHIPPED:
             return model
         if self.backend != "onnxruntime" or self.provider != "CPUExecutionProvider" or self.int8 == "never":
@@ -189,7 +193,7 @@ class DetectionConfig:
 
         if has_int8_dot_product():
             return str(INT8_MODEL)
-        return str(INT8_7BIT_MODEL if self.int8 == "always" else DEFAULT_MODEL)
+        return str(INT8_7BIT_MODEL if self.int8 == "always" or stitched else DEFAULT_MODEL)
 
     def classifier_file(self, family: str, value: str | None = None) -> str | None:
         """The crop classifier file of ``family`` (signs / lights) that ``value`` names (default: the configured

@@ -62,13 +62,13 @@ detection:
   provider: CPUExecutionProvider
   # OpenVINO inference precision (default = bf16 on CPUs with AMX, else f32) (default | f32 | bf16)
   precision: default
-  # which build of the shipped model onnxruntime runs on the CPU: auto = int8 where the CPU has int8 dot-product instructions (VNNI, AMX), float elsewhere; always = int8 on every CPU (elsewhere the 7-bit build: about 1.3x faster than float there, one light false alarm more on the held-out town); never = float (auto | always | never)
+  # which build of the shipped model onnxruntime runs on the CPU: auto = int8 where the CPU has int8 dot-product instructions (VNNI, AMX); elsewhere the 7-bit int8 build for the stitched panorama (about 1.3x faster than float there and as accurate on the held-out town seen as the rig's panorama) and float for single frames (where the 7-bit build costs about two lights and two false alarms on the held-out town); always = int8 for every frame (the 7-bit build on CPUs without the instructions); never = float (auto | always | never)
   int8: auto
   # CPU threads of the inference session; 0 lets the backend choose
   threads: 0
   # longest side of the detector input in pixels (letterboxed, stride 32)
   imgsz: 1280
-  # a second pass over the frame shrunk this many times more than the first finds objects too large for it (over ~200 px tall at the first pass's scale, e.g. in a photo taken at a crossing); its large detections join the first pass's, in place of its less confident boxes on the same object; 0 = off
+  # a second pass over the frame shrunk this many times more than the first finds objects too large for it (over ~200 px tall at the first pass's scale, e.g. in a photo taken at a crossing); its large detections join the first pass's, in place of its less confident boxes on the same object; single frames only (in the stitched panorama such an object would be under ~1.5 m from the camera); 0 = off
   coarse_factor: 8
   # frames whose longest side is shorter are also seen enlarged toward it (at most 2x, the training tiles' largest enlargement), and that view's detections under 25 px tall (in the frame's pixels) join the frame's own: small street scenes hold small objects the detector finds at the scale of its training frames (640 px wide); larger frames are seen once; at most detection.imgsz is used; 0 = off
   min_imgsz: 640

@@ -69,40 +69,49 @@ class Pipeline:
 
     def _load_detectors(self) -> tuple[dict[str, Detector], dict[str, Detector]]:
         """The detection stages of single frames and of the stitched panorama (``detection.focus_imgsz`` /
-        ``panorama_focus_imgsz``), over the same sessions and classifiers; one dict twice when they agree."""
+        ``panorama_focus_imgsz``; the build ``detection.int8`` picks for each), over one session per model file
+        and the same classifiers; one dict twice when they agree."""
         det = self.config.detection
-        wanted: dict[str, tuple[str, dict[str, float]]] = {}
         second: dict[str, list[CropClassifier]] = {}
+        proposals: dict[str, dict[str, float]] = {}
         families = {"lights": (self.config.lights.enabled, det.light_model, det.light_conf),
                     "signs": (self.config.signs.enabled, det.sign_model, det.sign_conf)}
         for family, (enabled, model, conf) in families.items():
             if enabled:
                 path = det.classifier_file(family)
                 second[family] = [CropClassifier(path)] if path is not None else []
-                wanted[family] = (det.model_file(model), proposal_thresholds(conf, second[family]))
+                proposals[family] = proposal_thresholds(conf, second[family])
+        stitching = self.config.preprocessing.multi_view  # else no panorama is ever made: no session for it
+        files = {view: {family: str(Path(det.model_file(families[family][1], stitching and view == VIEW_STITCHED)
+                                         ).resolve())
+                        for family in proposals}
+                 for view in (VIEW_SINGLE, VIEW_STITCHED)}
         # One session per distinct model file: a fused model runs once per frame for lights and signs.
         by_file: dict[str, dict[str, float]] = {}
-        for model, thresholds in wanted.values():
-            by_file.setdefault(str(Path(model).resolve()), {}).update(thresholds)
+        for view_files in files.values():
+            for family, path in view_files.items():
+                by_file.setdefault(path, {}).update(proposals[family])
         sessions = {path: OnnxDetector(path, thresholds, det.imgsz, det.nms_iou, det.threads, det.backend,
                                        det.precision, det.provider, det.rows)
                     for path, thresholds in by_file.items()}
-        detectors = {family: sessions[str(Path(model).resolve())] for family, (model, _) in wanted.items()}
-        # the second look and the crop classifiers wrap the session they serve, so a fused model still runs once
-        # per frame
-        by_session: dict[int, tuple[Detector, list[CropClassifier]]] = {}
-        for family, detector in detectors.items():
-            by_session.setdefault(id(detector), (detector, []))[1].extend(second[family])
         floors = {**det.light_conf, **det.sign_conf}
 
-        def stages_with(options: StageOptions) -> dict[str, Detector]:
+        def stages_with(view: str, options: StageOptions) -> dict[str, Detector]:
+            detectors = {family: sessions[path] for family, path in files[view].items()}
+            # the second look and the crop classifiers wrap the session they serve, so a fused model still runs
+            # once per frame
+            by_session: dict[int, tuple[Detector, list[CropClassifier]]] = {}
+            for family, detector in detectors.items():
+                by_session.setdefault(id(detector), (detector, []))[1].extend(second[family])
             stages = {key: detection_stage(d, cls, floors, det.nms_iou, options)
                       for key, (d, cls) in by_session.items()}
             return {family: stages[id(d)] for family, d in detectors.items()}
 
         options = StageOptions.from_config(det)
-        single = stages_with(options)
-        return single, single if options.for_panorama() == options else stages_with(options.for_panorama())
+        single = stages_with(VIEW_SINGLE, options)
+        if options.for_panorama() == options and files[VIEW_STITCHED] == files[VIEW_SINGLE]:
+            return single, single
+        return single, stages_with(VIEW_STITCHED, options.for_panorama())
 
     def detectors_for(self, view: str) -> dict[str, Detector]:
         """The detection stages that see a prepared frame of ``view``: the panorama's for a stitched one."""
@@ -116,9 +125,12 @@ class Pipeline:
         rng = np.random.default_rng(0)
         views = [rng.integers(0, 255, (cam.height, cam.width, channels), dtype=np.uint8)
                  for cam in (pre.rig.front, pre.rig.left, pre.rig.right)]
-        prepared = self.preprocessor.prepare(*views) if pre.multi_view else self.preprocessor.prepare(views[0])
-        for detector in {id(d): d for d in self.detectors_for(prepared.view).values()}.values() if detectors else ():
-            detector.detect(prepared.image)
+        frames = [self.preprocessor.prepare(*views)] if pre.multi_view else []
+        if detectors:  # single frames too: a missing view falls back to the front camera, maybe on another build
+            frames.append(self.preprocessor.prepare(views[0]))
+        for prepared in frames if detectors else ():
+            for detector in {id(d): d for d in self.detectors_for(prepared.view).values()}.values():
+                detector.detect(prepared.image)
 
     def reset(self) -> None:
         """Forget the temporal state (a new route)."""

@@ -182,15 +182,16 @@ def _fake_phase_result(ms):
             "detections_per_frame": 1.0, "cpu": {"other_cpu_share": 0.0}}
 
 
-@pytest.mark.parametrize("flags, int8, backend, other, shipped, int8_model", [
-    ({"avx2"}, "auto", "onnxruntime", "always", "float", "tls_detector_int8_7bit.onnx"),  # what int8 would buy
-    ({"avx512_vnni"}, "auto", "onnxruntime", "never", "int8", "tls_detector_int8.onnx"),  # what int8 buys
-    ({"avx2"}, "always", "onnxruntime", "never", "int8", "tls_detector_int8_7bit.onnx"),
-    ({"avx2"}, "never", "onnxruntime", None, None, None),  # int8 turned off: nothing to compare
-    ({"avx512_vnni"}, "auto", "openvino", None, None, None),  # OpenVINO runs float
+@pytest.mark.parametrize("flags, int8, backend, multi_view, other, shipped, int8_model", [
+    ({"avx2"}, "auto", "onnxruntime", True, "never", "int8", "tls_detector_int8_7bit.onnx"),  # the panorama's build
+    ({"avx2"}, "auto", "onnxruntime", False, "always", "float", "tls_detector_int8_7bit.onnx"),  # what int8 would buy
+    ({"avx512_vnni"}, "auto", "onnxruntime", True, "never", "int8", "tls_detector_int8.onnx"),  # what int8 buys
+    ({"avx2"}, "always", "onnxruntime", True, "never", "int8", "tls_detector_int8_7bit.onnx"),
+    ({"avx2"}, "never", "onnxruntime", True, None, None, None),  # int8 turned off: nothing to compare
+    ({"avx512_vnni"}, "auto", "openvino", True, None, None, None),  # OpenVINO runs float
 ])
 def test_the_benchmark_compares_the_other_build_of_the_shipped_model(monkeypatch, tmp_path, flags, int8, backend,
-                                                                    other, shipped, int8_model):
+                                                                    multi_view, other, shipped, int8_model):
     from tls_assist.benchmark import run as run_module
     from tls_assist.detection import cpu_features
 
@@ -202,7 +203,8 @@ def test_the_benchmark_compares_the_other_build_of_the_shipped_model(monkeypatch
         return _fake_phase_result(80.0 if config.detection.int8 == "always" else 100.0)
 
     monkeypatch.setattr(run_module, "_phase", phase)
-    options = _tiny(tmp_path, overrides={"detection.int8": int8, "detection.backend": backend})
+    options = _tiny(tmp_path, overrides={"detection.int8": int8, "detection.backend": backend,
+                                         "preprocessing.multi_view": multi_view})
     base = make_config(options)
     ours = _fake_phase_result(100.0 if shipped == "float" else 80.0)
     q = run_module._other_build(options, base, ours, [], 2, 1, lambda _: None, "CPUExecutionProvider")

@@ -47,17 +47,20 @@ def test_options_from_the_config_cap_what_the_detector_would_undo():
                                       "lamp_look_windows", "lamp_look_zoom", "lamp_look_rows"}
 
 
-@pytest.mark.parametrize("focus, panorama, seen_with, same", [
-    (0, 640, 640, False),  # the shipped default: single frames at full resolution, the panorama coarse-to-fine
-    (0, 0, 0, True),
-    (640, 640, 640, True),
-    (960, 0, 0, False),
+@pytest.mark.parametrize("focus, panorama, coarse, seen_with, same", [
+    (0, 640, 8, 640, False),  # the shipped default: single frames at full resolution, the panorama coarse-to-fine
+    (0, 0, 0, 0, True),
+    (0, 0, 8, 0, False),  # the coarse pass never runs on the panorama
+    (640, 640, 0, 640, True),
+    (960, 0, 0, 0, False),
 ])
-def test_the_panorama_options_differ_only_in_the_focus_size(focus, panorama, seen_with, same):
-    options = StageOptions(focus_imgsz=focus, panorama_focus_imgsz=panorama, coarse_factor=8, lamp_look_windows=8)
+def test_the_panorama_options_differ_only_in_the_focus_size_and_the_coarse_pass(focus, panorama, coarse, seen_with,
+                                                                                same):
+    options = StageOptions(focus_imgsz=focus, panorama_focus_imgsz=panorama, coarse_factor=coarse,
+                           lamp_look_windows=8)
     pano = options.for_panorama()
-    assert pano.focus_imgsz == seen_with and (pano == options) == same
-    assert {**pano.to_json(), "focus_imgsz": focus} == options.to_json()
+    assert pano.focus_imgsz == seen_with and pano.coarse_factor == 0 and (pano == options) == same
+    assert {**pano.to_json(), "focus_imgsz": focus, "coarse_factor": coarse} == options.to_json()
 
 
 class Explaining(Session):

@@ -271,3 +271,27 @@ def test_int8_as_a_cpu_with_int8_dot_products_computes_it(labelled, capsys):
     assert "* onnxruntime's graph optimisations off: an int8 model computes as on a CPU with int8 dot products" \
         in render(unfused)
     assert "graph optimisations off" not in render(plain)
+
+
+@needs_model
+@pytest.mark.parametrize("int8_dot_product, given, panorama", [
+    (False, False, "tls_detector_int8_7bit.onnx"),  # the shipped default: its panorama as the pipeline runs it
+    (True, False, None),  # one int8 build for both inputs
+    (False, True, None),  # a --model row is timed as the file it names
+])
+def test_the_default_rows_panorama_runs_the_pipelines_build(monkeypatch, labelled, capsys, int8_dot_product, given,
+                                                            panorama):
+    from tls_assist.config import DEFAULT_MODEL
+    from tls_assist.detection import cpu_features
+
+    monkeypatch.setattr(cpu_features, "has_int8_dot_product", lambda flags=None: int8_dot_product)
+    data, _, _ = labelled
+    model = ["--model", str(DEFAULT_MODEL)] if given else []
+    assert main(["--data", str(data), *model, "--imgsz", "320", "--json", "-", "--no-progress", "--limit", "1",
+                 "--latency-runs", "1", "--latency-warmup", "0", "--threads", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    row = next(r for r in out["models"][0]["latency"]["rows"]
+               if r["backend"] == "onnxruntime-cpu" and r["input"] == "720x1280")
+    named = out["settings"]["panorama_model"]
+    assert (named and Path(named).name) == panorama
+    assert row["model"] == (panorama or Path(out["models"][0]["model"]).name)

@@ -58,3 +58,26 @@ def test_a_compute_floor_that_fails_leaves_the_timing_and_says_why(monkeypatch):
     assert row["median_ms"] > 0 and "compute_floor" not in row
     # (a busy machine adds a note of its own on the timing)
     assert "compute floor not measured (1 threads): profiling is not available" in out["notes"]
+
+
+@pytest.mark.parametrize("panorama_model, pano_file, shared", [
+    (None, "tls_detector.onnx", True),  # the row's own model on both inputs, one stage
+    ("tls_detector.onnx", "tls_detector.onnx", True),  # named, but the same file
+    ("tls_detector_int8_7bit.onnx", "tls_detector_int8_7bit.onnx", False),  # the build the pipeline's panorama runs
+])
+def test_the_panorama_is_timed_on_the_build_the_pipeline_runs_there(panorama_model, pano_file, shared):
+    from tls_assist.config import DEFAULT_MODEL
+    from tls_assist.detection import OnnxDetector, layer
+
+    if not DEFAULT_MODEL.is_file():
+        pytest.skip("the shipped model is not built yet")
+    other = None if panorama_model is None else DEFAULT_MODEL.parent / panorama_model
+    single, pano = latency.make_stages(DEFAULT_MODEL, {"red": 0.25}, 320, 0.5, 1, panorama_model=other)
+    assert layer(pano, OnnxDetector).path.name == pano_file and layer(single, OnnxDetector).path == DEFAULT_MODEL
+    assert (pano is single) == shared
+    out = latency.measure_latency(DEFAULT_MODEL, {"red": 0.25}, 320, 0.5,
+                                  {latency.PANORAMA_NAME: latency.panorama_from(None), "64x64": np.zeros((64, 64, 3),
+                                                                                                        np.uint8)},
+                                  threads=(1,), runs=1, warmup=0, backends=["onnxruntime-cpu"], panorama_model=other)
+    assert {r["input"]: r["model"] for r in out["rows"]} == {latency.PANORAMA_NAME: pano_file,
+                                                           "64x64": "tls_detector.onnx"}

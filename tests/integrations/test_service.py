@@ -285,9 +285,15 @@ def test_the_service_process_starts_answers_and_stops_on_ctrl_c():
     assert process.returncode == 0 and "stopped" in err
 
 
-def test_sessions_share_the_loaded_model(monkeypatch):
+@pytest.mark.parametrize("int8_dot_product, builds", [
+    (True, 1),  # one int8 build for single frames and the panorama
+    (False, 2),  # float for single frames, the 7-bit build for the panorama (detection.int8: auto)
+])
+def test_sessions_share_the_loaded_model(monkeypatch, int8_dot_product, builds):
     import tls_assist.pipeline as pipeline_module
+    from tls_assist.detection import cpu_features
 
+    monkeypatch.setattr(cpu_features, "has_int8_dot_product", lambda flags=None: int8_dot_product)
     loaded = []
 
     class FakeOnnx:
@@ -331,17 +337,17 @@ def test_sessions_share_the_loaded_model(monkeypatch):
     with running_service() as (address, state):
         for session in ("r1", "r2", "r3"):
             assert raw_request(address, "POST", "/v1/sessions/" + session, {"mode": "tls"})[0] == 200
-        assert len(loaded) == 1  # one fused model, loaded once, for lights and signs of every session
+        assert len(loaded) == builds  # one fused model, loaded once per build, for lights and signs of every session
         assert len(classifiers) == 2  # and one light and one sign crop classifier
         assert raw_request(address, "POST", "/v1/sessions/t1", {"mode": "tlr"})[0] == 200
-        assert len(loaded) == 2 and "stop" not in loaded[1]  # TLR only: a session without sign classes
+        assert len(loaded) == 2 * builds and all("stop" not in t for t in loaded[builds:])  # TLR: no sign classes
         first, second = state.sessions["r1"].pipeline, state.sessions["r2"].pipeline
         assert first.detectors["lights"] is second.detectors["lights"] is first.detectors["signs"]
         # the panorama's coarse-to-fine stage is shared too, and runs one inference at a time with the single-frame
-        # stage over the same session (one input buffer)
+        # stage where both run over the same session (one input buffer)
         pano = first.panorama_detectors["lights"]
         assert pano is second.panorama_detectors["lights"] and pano is not first.detectors["lights"]
-        assert pano._lock is first.detectors["lights"]._lock
+        assert (pano._lock is first.detectors["lights"]._lock) == (builds == 1)
         frame = {"frames": {"front": encode_frame(views()[0], "bgr")}}
         status, reply = raw_request(address, "POST", "/v1/sessions/r2/step", frame)
         assert status == 200 and reply["light"] == "red"

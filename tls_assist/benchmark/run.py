@@ -106,7 +106,8 @@ def paper_overrides(paths: Mapping[str, Path]) -> dict[str, Any]:
 
 def _config_facts(config: PipelineConfig) -> dict[str, Any]:
     det, pre = config.detection, config.preprocessing
-    light, sign = det.model_file(det.light_model), det.model_file(det.sign_model)
+    stitched = pre.multi_view  # the benchmark's frames are the rig's three views: the panorama's build
+    light, sign = det.model_file(det.light_model, stitched), det.model_file(det.sign_model, stitched)
     return {"light_model": light, "sign_model": sign, "fused": Path(light).resolve() == Path(sign).resolve(),
             "imgsz": det.imgsz, "threads": det.threads, "backend": det.backend,
             "panorama_hw": [pre.output_height, pre.output_width], "horizon_row": pre.horizon_row,
@@ -356,14 +357,17 @@ def _phase(label: str, config: PipelineConfig, views: Sequence[ThreeView], frame
 
 def _other_build(options: BenchOptions, base: PipelineConfig, ours: dict[str, Any], views: Sequence[ThreeView],
                  frames: int, warmup: int, log: Log, provider: str) -> dict[str, Any] | None:
-    """What quantization buys here: when ours ran an int8 build of the shipped model, the same pipeline in float;
-    when ours ran float because this CPU has no int8 dot products (``detection.int8: auto``), the 7-bit int8
-    build (``always``). None for other models and backends."""
+    """What quantization buys here: when ours ran an int8 build of the shipped model (on the stitched panorama
+    the benchmark times, ``detection.int8: auto`` runs int8 on every CPU: the 7-bit build where the CPU has no
+    int8 dot products), the same pipeline in float; when ours ran float (``auto`` for single frames on such a CPU,
+    with ``preprocessing.multi_view`` off), the 7-bit int8 build (``always``). None for other models and
+    backends."""
     det = base.detection
     if SHIPPED not in (det.light_model, det.sign_model):
         return None
-    shipped = det.model_file(SHIPPED)
-    forced = dataclasses.replace(det, int8="always").model_file(SHIPPED)
+    stitched = base.preprocessing.multi_view
+    shipped = det.model_file(SHIPPED, stitched)
+    forced = dataclasses.replace(det, int8="always").model_file(SHIPPED, stitched)
     if shipped != str(DEFAULT_MODEL):
         other, int8_model = "never", shipped
     elif det.int8 == "auto" and forced != str(DEFAULT_MODEL):  # float by `auto`'s choice: what `always` would buy

@@ -40,8 +40,10 @@ class StageOptions:
                    lamp_look_rows=min(detection.lamp_look_rows, detection.rows))
 
     def for_panorama(self) -> "StageOptions":
-        """The options a stitched panorama is seen with: ``panorama_focus_imgsz`` in place of ``focus_imgsz``."""
-        return replace(self, focus_imgsz=self.panorama_focus_imgsz)
+        """The options a stitched panorama is seen with: ``panorama_focus_imgsz`` in place of ``focus_imgsz``, and
+        no coarse pass: its objects (>= ~200 px tall at the first pass's scale) would fill half the panorama, a
+        sign or head under ~1.5 m from the rig's cameras (focal length ~500 px), which no car on a road sees."""
+        return replace(self, focus_imgsz=self.panorama_focus_imgsz, coarse_factor=0)
 
     def to_json(self) -> dict:
         return asdict(self)

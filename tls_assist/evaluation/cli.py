@@ -118,6 +118,16 @@ def _classifier(arg: str | None, det: Any, family: str) -> str | None:
     return path
 
 
+def _panorama_model(args: argparse.Namespace, config: Any, model: str) -> str | None:
+    """The build the default row's panorama runs in place of ``model``, as the pipeline's stitched panorama does
+    (``detection.int8``); None where it runs ``model`` itself or the rows name their models (``--model``)."""
+    if args.model:
+        return None
+    det = config.detection
+    panorama = det.model_file(det.light_model, config.preprocessing.multi_view)
+    return None if Path(panorama).resolve() == Path(model).resolve() else panorama
+
+
 def _clean(obj: Any) -> Any:
     """JSON without NaN/inf (null instead) and with plain Python numbers."""
     if isinstance(obj, dict):
@@ -169,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
         optimise_graph=not args.no_graph_optimisation,
         classifiers=[c for c in (_classifier(args.sign_classifier, det, "signs"),
                                  _classifier(args.light_classifier, det, "lights")) if c],
+        panorama_model=_panorama_model(args, config, models[0]),
     )
     results = _clean(run_eval(models, dataset, settings))
     if args.json == "-":

@@ -26,7 +26,8 @@ import numpy as np
 from tls_assist import onnx_wire
 from tls_assist.benchmark.compute_floor import compute_floor
 from tls_assist.benchmark.stats import summary
-from tls_assist.detection.stage import StageOptions, first_pass_input
+from tls_assist.detection.onnx_detector import OnnxDetector
+from tls_assist.detection.stage import StageOptions, first_pass_input, layer
 
 PANORAMA_HW = (720, 1280)
 PANORAMA_NAME = "720x1280"
@@ -121,10 +122,11 @@ def available_backends() -> tuple[list[str], list[str]]:
 
 def make_stages(model: str | Path, thresholds: Mapping[str, float], imgsz: int, nms_iou: float, threads: int,
                 backend: str = "onnxruntime-cpu", classifiers: Sequence[str] = (), rows: float = 1.0,
-                options: StageOptions = StageOptions()):
-    """The detection stages as the pipeline builds them, over one session: (single frames, the stitched
-    panorama), the same object when their options agree. ``rows`` = ``detection.rows``, ``options`` the layers."""
-    from tls_assist.detection import CropClassifier, OnnxDetector, detection_stage
+                options: StageOptions = StageOptions(), panorama_model: str | Path | None = None):
+    """The detection stages as the pipeline builds them: (single frames, the stitched panorama), over one
+    session, or the panorama's over ``panorama_model`` where it runs another build (``detection.int8``); the same
+    object when their options and models agree. ``rows`` = ``detection.rows``, ``options`` the layers."""
+    from tls_assist.detection import CropClassifier, detection_stage
     from tls_assist.detection.crop_classifier import proposal_thresholds
 
     engines = {"onnxruntime-cpu": ("onnxruntime", "CPUExecutionProvider"),
@@ -134,13 +136,21 @@ def make_stages(model: str | Path, thresholds: Mapping[str, float], imgsz: int, 
         raise ValueError(f"unknown backend {backend!r}")
     engine, provider = engines[backend]
     second = [CropClassifier(c) for c in classifiers]
-    det = OnnxDetector(model, proposal_thresholds(thresholds, second), imgsz=imgsz, nms_iou=nms_iou,
-                       threads=threads, backend=engine, provider=provider, rows=rows)
-    if engine == "onnxruntime" and det.provider != provider:
-        raise RuntimeError("onnxruntime fell back to the CPU")
+
+    def session(path: str | Path) -> OnnxDetector:
+        det = OnnxDetector(path, proposal_thresholds(thresholds, second), imgsz=imgsz, nms_iou=nms_iou,
+                           threads=threads, backend=engine, provider=provider, rows=rows)
+        if engine == "onnxruntime" and det.provider != provider:
+            raise RuntimeError("onnxruntime fell back to the CPU")
+        return det
+
+    det = session(model)
+    other = panorama_model is not None and Path(panorama_model).resolve() != Path(model).resolve()
     single = detection_stage(det, second, thresholds, nms_iou, options)
     pano = options.for_panorama()
-    return single, single if pano == options else detection_stage(det, second, thresholds, nms_iou, pano)
+    if pano == options and not other:
+        return single, single
+    return single, detection_stage(session(panorama_model) if other else det, second, thresholds, nms_iou, pano)
 
 
 def panorama_from(image: np.ndarray | None, hw: tuple[int, int] = PANORAMA_HW) -> np.ndarray:
@@ -158,8 +168,11 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
                     inputs: Mapping[str, np.ndarray], threads: Sequence[int] = (0,), runs: int = 30,
                     warmup: int = 5, backends: Sequence[str] | None = None,
                     classifiers: Sequence[str] = (), rows: float = 1.0,
-                    options: StageOptions = StageOptions()) -> dict[str, Any]:
-    """Rows {backend, threads, input, median_ms, p95_ms, ...} for each backend x thread setting x input."""
+                    options: StageOptions = StageOptions(), panorama_model: str | Path | None = None
+                    ) -> dict[str, Any]:
+    """Rows {backend, threads, input, median_ms, p95_ms, ...} for each backend x thread setting x input; the
+    panorama's over ``panorama_model`` where given (:func:`make_stages`), on onnxruntime's CPU provider only (the
+    other backends run the float build)."""
     if backends is None:
         backends, notes = available_backends()
     else:
@@ -171,20 +184,21 @@ def measure_latency(model: str | Path, thresholds: Mapping[str, float], imgsz: i
             try:
                 # the panorama is seen as the pipeline sees a stitched one (detection.panorama_focus_imgsz)
                 det, pano = make_stages(model, thresholds, imgsz, nms_iou, n_threads, backend, classifiers, rows,
-                                        options)
+                                        options, panorama_model if backend == "onnxruntime-cpu" else None)
             except Exception as exc:  # a backend that cannot load the model is a note, not a failure
                 notes.append(f"{backend} (threads {n_threads}) skipped: {exc}")
                 break
             for name, image in inputs.items():
                 stage = pano if name == PANORAMA_NAME else det
+                ran = layer(stage, OnnxDetector).path
                 stats = time_calls(lambda: stage.detect(image), runs, warmup)
                 timed.append({"backend": backend, "threads": n_threads, "input": name,
-                             "input_hw": list(image.shape[:2]), **stats})
+                             "input_hw": list(image.shape[:2]), "model": ran.name, **stats})
                 shape = first_pass_input(stage, image.shape[:2]) \
                     if backend == "onnxruntime-cpu" and name == PANORAMA_NAME else None
                 if shape is not None:
                     try:
-                        timed[-1]["compute_floor"] = compute_floor(model, shape, n_threads, stats["median_ms"])
+                        timed[-1]["compute_floor"] = compute_floor(ran, shape, n_threads, stats["median_ms"])
                     except Exception as exc:  # noqa: BLE001 - the floor is information; the timing stands
                         notes.append(f"compute floor not measured ({n_threads or 'auto'} threads): {exc}")
     load_after = _loadavg()

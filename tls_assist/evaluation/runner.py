@@ -42,6 +42,9 @@ class EvalSettings:
     stage: StageOptions = StageOptions()  # the layers around the detector session (all off by default)
     dark_below: float = 0.0  # underexposed frames brightened as preprocessing does (preprocessing.dark_below; 0 = off)
     optimise_graph: bool = True  # onnxruntime's graph optimisations (off: int8 as a CPU with int8 dot products does it)
+    # the build the latency rows' panorama runs in place of the row's model, as the pipeline's stitched panorama
+    # does for the shipped default (detection.int8); None = the row's own model
+    panorama_model: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {"thresholds": self.thresholds, "imgsz": self.imgsz, **self.stage.to_json(), "nms_iou": self.nms_iou,
@@ -49,7 +52,8 @@ class EvalSettings:
                 "ap_method": self.ap_method, "latency_runs": self.latency_runs,
                 "latency_warmup": self.latency_warmup, "limit": self.limit,
                 "contact_sheets": self.contact_sheets, "classifiers": self.classifiers,
-                "rows": self.rows, "dark_below": self.dark_below, "optimise_graph": self.optimise_graph}
+                "rows": self.rows, "dark_below": self.dark_below, "optimise_graph": self.optimise_graph,
+                "panorama_model": self.panorama_model}
 
 
 def predict(detector: Any, dataset: EvalDataset, to_model: np.ndarray, max_det: int = MAX_DET,
@@ -117,7 +121,8 @@ def evaluate_model(model: str | Path, dataset: EvalDataset, settings: EvalSettin
                     lat.panorama_from(first, hw)
         latency = lat.measure_latency(model, operating, settings.imgsz, settings.nms_iou, inputs, settings.threads,
                                       settings.latency_runs, settings.latency_warmup,
-                                      classifiers=settings.classifiers, rows=settings.rows, options=settings.stage)
+                                      classifiers=settings.classifiers, rows=settings.rows, options=settings.stage,
+                                      panorama_model=settings.panorama_model)
     panorama = [r for r in latency["rows"] if r["backend"] == "onnxruntime-cpu" and r["input"] == lat.PANORAMA_NAME]
     pano_ms = panorama[0]["median_ms"] if panorama else None
     floor = panorama[0].get("compute_floor") if panorama else None

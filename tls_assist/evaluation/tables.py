@@ -33,7 +33,9 @@ def _lat(model: Mapping[str, Any], inp: str, backend: str = "onnxruntime-cpu") -
     if not rows:
         return "-"
     r = rows[0]
-    return f"{r['median_ms']:.1f} ({r['p95_ms']:.1f})"
+    ran = r.get("model")  # the pipeline's panorama may run another build of the shipped model (detection.int8)
+    other = f", `{ran}`" if ran and ran != Path(model["model"]).name else ""
+    return f"{r['median_ms']:.1f} ({r['p95_ms']:.1f}){other}"
 
 
 def by_family(results: Mapping[str, Any]) -> bool:
@@ -147,10 +149,11 @@ def targets_table(model: Mapping[str, Any]) -> str:
 
 
 def latency_table(model: Mapping[str, Any]) -> str:
-    rows = [[r["backend"], str(r["threads"] or "auto"), r["input"], f"{r['median_ms']:.1f}", f"{r['p95_ms']:.1f}",
-             r["runs"], f"{r['compute_floor']['floor_ms']:.1f}" if r.get("compute_floor") else "-"]
+    rows = [[r["backend"], str(r["threads"] or "auto"), r["input"], f"`{r['model']}`" if r.get("model") else "-",
+             f"{r['median_ms']:.1f}", f"{r['p95_ms']:.1f}", r["runs"],
+             f"{r['compute_floor']['floor_ms']:.1f}" if r.get("compute_floor") else "-"]
             for r in model["latency"]["rows"]]
-    out = table(["backend", "threads", "input", "median ms", "p95 ms", "runs", "compute floor ms"], rows) \
+    out = table(["backend", "threads", "input", "model", "median ms", "p95 ms", "runs", "compute floor ms"], rows) \
         if rows else "(not measured)"
     notes = list(model["latency"].get("notes") or [])
     notes += [f"compute floor ({r['backend']}, threads {r['threads'] or 'auto'}, {r['input']}): "

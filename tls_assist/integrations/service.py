@@ -177,8 +177,9 @@ class ServiceState:
             pipeline = Pipeline(config, detectors=self.injected)
             pipeline.warm_up(detectors=False)
             return pipeline
-        key = json.dumps([dataclasses.asdict(config.detection), config.lights.enabled, config.signs.enabled],
-                         sort_keys=True)
+        # multi_view too: the panorama's stages may run another build of the model (detection.int8)
+        key = json.dumps([dataclasses.asdict(config.detection), config.lights.enabled, config.signs.enabled,
+                          config.preprocessing.multi_view], sort_keys=True)
         with self._lock:
             shared = self._detectors.get(key)
             if shared is None:
