@@ -116,6 +116,21 @@ def test_shipped_model_resolves_to_the_build_for_the_backend_and_cpu(monkeypatch
     assert Path(expected).is_file() or model != "shipped"
 
 
+@pytest.mark.parametrize("int8, cpu_flags, single, stitched", [
+    ("auto", {"avx2"}, DEFAULT_MODEL, INT8_7BIT_MODEL),  # the panorama, where the speed target binds, on 7 bits
+    ("auto", {"avx512_vnni"}, INT8_MODEL, INT8_MODEL),
+    ("always", {"avx2"}, INT8_7BIT_MODEL, INT8_7BIT_MODEL),
+    ("never", {"avx2"}, DEFAULT_MODEL, DEFAULT_MODEL),
+])
+def test_the_stitched_panorama_may_run_another_build(monkeypatch, int8, cpu_flags, single, stitched):
+    from tls_assist.detection import cpu_features
+
+    monkeypatch.setattr(cpu_features, "cpu_flags", lambda: frozenset(cpu_flags))
+    det = load_config(None, {"detection.int8": int8}).detection
+    assert (det.model_file("shipped"), det.model_file("shipped", stitched=True)) == (str(single), str(stitched))
+    assert det.model_file("/some/model.onnx", stitched=True) == "/some/model.onnx"
+
+
 def test_null_model_means_the_shipped_one(tmp_path):
     path = tmp_path / "c.yaml"
     path.write_text("detection:\n  light_model: null\n")

@@ -2,11 +2,10 @@
 #   tls-assist run --config examples/configs/fast-cpu.yaml ...     (or tls-assist serve --config ...)
 # Every other key keeps its default (`tls-assist config --yaml` lists them all).
 #
-# The stitched panorama is seen coarse-to-fine by default already (detection.panorama_focus_imgsz: 640; on a
-# 2-core AMD EPYC, Zen 3, AVX2, no VNNI, the detection stage 43.8-60.5 ms against 118.1-138.3 ms at full
-# resolution; README, Speed). This file adds, for that CPU:
-# - the int8 build (one light false alarm more on the held-out town: lights >= 15 px 0.972 / 0.962 against
-#   0.991 / 0.981); with the panorama's coarse-to-fine default it gained 0.9-1.3x in two runs (44.8-48.9 ms);
+# The stitched panorama is seen coarse-to-fine on the 7-bit int8 build by default already
+# (detection.panorama_focus_imgsz: 640, detection.int8: auto; on a 2-core AMD EPYC, Zen 3, AVX2, no VNNI, the
+# detection stage 36.9-54.0 ms; README, Speed). This file adds, for single frames on that CPU:
+# - the int8 build (on the held-out town lights >= 15 px 0.972 / 0.971 against float's 0.991 / 0.990);
 # - coarse-to-fine for every frame longer than 640 px, e.g. a single 1200x900 front view (frames side by side,
 #   objects at the trained scale: lights >= 15 px 0.991 / 0.990 -> 0.981 / 0.972; 10-15 px recall 0.734 ->
 #   0.641 of 64 with the real heads pasted in).
