@@ -12,6 +12,7 @@ import pytest
 from tls_assist.config import DEFAULT_MODEL
 from tls_assist.detection import CoarsePassDetector, OnnxDetector, StageOptions, detection_stage, layers
 from tls_assist.detection.coarse_pass import LARGE_PX
+from tls_assist.detection.focus import first_pass_scale
 from tls_assist.detection.lamp_look import LampLookDetector
 from tls_assist.detection.yolo_decode import plan_letterbox
 from tls_assist.training.dataset import default_data_root
@@ -78,7 +79,7 @@ def test_the_coarse_pass_shrinks_from_the_first_pass_scale(focus, first_scale, c
     stage = detection_stage(session, [], {c: 0.25 for c in ALL_CLASSES}, 0.5,
                             StageOptions(focus_imgsz=focus, coarse_factor=8))
     coarse = layers(stage)[0]
-    assert isinstance(coarse, CoarsePassDetector) and coarse.first_scale((720, 1280)) == first_scale
+    assert isinstance(coarse, CoarsePassDetector) and first_pass_scale(coarse.inner, (720, 1280)) == first_scale
     stage.detect(FRAME)
     assert session.seen[-1] == coarse_hw
 

@@ -40,11 +40,11 @@ def test_layers_outermost_first(options, classifiers, kinds):
 def test_options_from_the_config_cap_what_the_detector_would_undo():
     shipped = StageOptions.from_config(DetectionConfig())
     assert shipped == StageOptions(focus_imgsz=0, panorama_focus_imgsz=640, coarse_factor=8, min_imgsz=640,
-                                   lamp_look_windows=8, lamp_look_zoom=1.5, lamp_look_rows=0.65)
+                                   small_light_windows=8, lamp_look_windows=8, lamp_look_zoom=1.5, lamp_look_rows=0.65)
     small = StageOptions.from_config(DetectionConfig(imgsz=320, rows=0.5))
     assert small.min_imgsz == 320 and small.lamp_look_rows == 0.5
     assert set(shipped.to_json()) == {"focus_imgsz", "panorama_focus_imgsz", "coarse_factor", "min_imgsz",
-                                      "lamp_look_windows", "lamp_look_zoom", "lamp_look_rows"}
+                                      "small_light_windows", "lamp_look_windows", "lamp_look_zoom", "lamp_look_rows"}
 
 
 @pytest.mark.parametrize("focus, panorama, coarse, seen_with, same", [

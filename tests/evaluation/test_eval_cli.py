@@ -72,7 +72,7 @@ def test_eval_end_to_end(labelled, tmp_path, capsys):
     rc = main(["--data", str(data), "--model", str(MODEL), "--imgsz", "640", "--conf", repr(t),
                "--latency-runs", "2", "--latency-warmup", "1", "--json", str(out), "--no-progress",
                "--contact-sheets", str(tmp_path / "sheets"), "--sign-classifier", "none", "--light-classifier", "none",
-               "--lamp-look-windows", "0", "--coarse-factor", "0", "--rows", "1"])  # the first pass, whole frame
+               "--lamp-look-windows", "0", "--coarse-factor", "0", "--small-light-windows", "0", "--rows", "1"])  # the first pass, whole frame
     assert rc == 0
     text = capsys.readouterr().out
     for heading in ("### Models (Table I)", "#### Per class", "#### By object height", "#### Light state confusion",
@@ -130,7 +130,8 @@ def test_eval_of_generic_labels_scores_families(labelled, tmp_path, capsys):
     out = tmp_path / "eval.json"
     rc = main(["--data", str(root / "data.yaml"), "--model", str(MODEL), "--imgsz", "640", "--conf", repr(t),
                "--latency-runs", "0", "--json", str(out), "--no-progress", "--sign-classifier", "none",
-               "--light-classifier", "none", "--lamp-look-windows", "0", "--coarse-factor", "0", "--rows", "1"])
+               "--light-classifier", "none", "--lamp-look-windows", "0", "--coarse-factor", "0",
+               "--small-light-windows", "0", "--rows", "1"])
     assert rc == 0
     text = capsys.readouterr().out
     assert "P / R / F1 / mAP of the families" in text and "traffic_light boxes name no light state" in text

@@ -307,6 +307,9 @@ def test_sessions_share_the_loaded_model(monkeypatch, int8_dot_product, builds):
         def detect(self, image):
             return list(RED)
 
+        def detect_at(self, image, floors):  # the frame's pass with the small lights' windows proposed lower
+            return list(RED)
+
         def detect_windows(self, image, corners, size, side):  # the second look finds nothing more
             return []
 

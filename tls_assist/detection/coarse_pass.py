@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from tls_assist.detection.base import in_frame_pixels
-from tls_assist.detection.focus import FocusDetector
+from tls_assist.detection.focus import first_pass_scale
 from tls_assist.types import Detection, family, iou
 
 #: The smallest object (first-pass network pixels) the coarse pass reports: the first pass finds every held-out
@@ -44,17 +44,10 @@ class CoarsePassDetector:
     def __getattr__(self, name: str):  # session facts and methods (detect_windows, seen) of the wrapped detector
         return getattr(self.inner, name)
 
-    def first_scale(self, hw: tuple[int, int]) -> float:
-        """The scale of the first pass on a frame of ``hw`` pixels (the part the network sees): its letterbox
-        scale, times the coarse-to-fine shrinking where the frame is seen shrunk first (``FocusDetector``)."""
-        shrink = self.inner.scale(hw) if isinstance(self.inner, FocusDetector) else 1.0
-        h, w = round(hw[0] * shrink), round(hw[1] * shrink)
-        return shrink * self.inner.plan((self.inner.seen_height(h), w)).scale
-
     def coarse(self, image: np.ndarray) -> list[Detection]:
         """The coarse pass's large detections, in frame pixels."""
         h, w = image.shape[:2]
-        first = self.first_scale((h, w))
+        first = first_pass_scale(self.inner, (h, w))
         scale = first / self.factor
         small_w, small_h = round(w * scale), round(h * scale)
         if min(small_w, small_h) < 8 or self.inner.fixed_hw is not None:
@@ -64,7 +57,15 @@ class CoarsePassDetector:
                 if (d.box[3] - d.box[1]) * first >= LARGE_PX]
 
     def detect(self, image: np.ndarray) -> list[Detection]:
-        found = self.inner.detect(image)
+        return self._with_large(image, self.inner.detect(image))
+
+    def detect_at(self, image: np.ndarray, floors: np.ndarray) -> list[Detection]:
+        """The first pass at ``floors`` (one per model class) instead of its own, with the coarse pass's large
+        detections at its own: filtered at the own floors, what ``detect`` gives (a box under a floor suppresses
+        no surer one in NMS, nor does it outrank a coarse box)."""
+        return self._with_large(image, self.inner.detect_at(image, floors))
+
+    def _with_large(self, image: np.ndarray, found: list[Detection]) -> list[Detection]:
         if self.factor <= 1:
             return found
         large = self.coarse(image)

@@ -14,15 +14,29 @@ this layer. Measured (``tls-assist eval --min-imgsz 640`` against ``0``; ``tls-a
 0.912 / 0.876 -> 0.989 / 0.938 (recall / precision), all classes F1 0.809 -> 0.868; at three-quarter size F1
 0.895 -> 0.900 (light precision 0.932 -> 0.905); whole crop photos read right, GTSRB 1489 -> 1551 of 1600,
 ``tl_crops`` 1455 -> 1450 of 1484 (enlarged to 640 without the 2x limit: 1466 and 1349).
+
+Frames of at least ``min_side`` that the first pass sees at their own scale (not letterboxed down, not shrunk
+coarse-to-fine) are not enlarged whole: a 640x380 frame enlarged 2x costs four times its own pass. Its small
+objects are the lights, though: a CARLA head of 10-15 px is 2.5-4 px wide, where a box one pixel too wide misses
+IoU 0.5. So only the places that may hold one are enlarged: each light proposal under ``SMALL_PX`` tall and at
+least ``WINDOW_FLOOR`` sure opens a window of ``WINDOW`` frame pixels (at most ``light_windows``, surest first)
+seen enlarged ``MAX_ENLARGEMENT`` times, whose light detections under ``SMALL_PX`` join the frame's (the
+enlarged whole frame's small signs were mostly false alarms: 10 -> 17 on the held-out frames). Measured on the
+held-out town at full size (``tls-assist eval --small-light-windows 8`` against ``0``, eleventh session): real
+heads of 10-15 px 0.750 -> 0.844 of 64, lights of 15 px or more 0.991 / 0.990 -> 1.000 / 0.991; the whole
+frame enlarged 2x instead (``--min-imgsz 1280``): 0.875 and 1.000 / 1.000, at four times the cost.
 """
 
 from __future__ import annotations
+
+from typing import Sequence
 
 import cv2
 import numpy as np
 
 from tls_assist.detection.base import in_frame_pixels
-from tls_assist.types import Detection
+from tls_assist.detection.focus import INSIDE_MARGIN, first_pass_scale
+from tls_assist.types import LIGHT_STATES, Detection
 
 #: The most a frame is enlarged: the training tiles were enlarged up to 2x, so a frame enlarged more shows
 #: objects blurrier than any trained on.
@@ -30,18 +44,38 @@ MAX_ENLARGEMENT = 2.0
 #: Objects at least this tall (frame pixels) are left to the frame as it is: at full size the held-out town's
 #: lights and signs of 25 px or more are found 0.98 of the time, smaller ones less often.
 SMALL_PX = 25.0
+#: Network input side of a light window (a multiple of the stride 32); the window is WINDOW_SIDE /
+#: MAX_ENLARGEMENT = 80 frame pixels, room for a head under SMALL_PX tall and its surroundings.
+WINDOW_SIDE = 160
+WINDOW = int(WINDOW_SIDE / MAX_ENLARGEMENT)
+#: Light proposals at least this sure open a window (whatever the detector's own floors, so that an evaluation
+#: run lower opens the same windows as the pipeline): on the held-out real heads 0.03 found what 0.01 found with
+#: two thirds of the windows; at the pipeline's own light floor (0.0625) 10-15 px recall was 0.781 against 0.844.
+WINDOW_FLOOR = 0.03
 
 
 class EnlargingDetector:
     """Wraps a detector's proposals (an ``OnnxDetector``, with its coarse pass): a frame whose longest side is
     under ``min_side`` pixels is also enlarged toward it (aspect kept, bilinear, at most ``MAX_ENLARGEMENT``)
-    and its detections there under ``SMALL_PX`` tall join the frame's own, in the frame's pixels. Frames at
-    least that large are seen once."""
+    and its detections there under ``SMALL_PX`` tall join the frame's own, in the frame's pixels. A frame at least
+    that large, seen at its own scale, has up to ``light_windows`` windows around its small light proposals seen
+    enlarged instead, their small lights joining the frame's (0 = none: seen once)."""
 
-    def __init__(self, detector, min_side: int) -> None:
+    def __init__(self, detector, min_side: int, light_windows: int = 0) -> None:
         self.inner = detector
         self.min_side = int(min_side)
+        self.light_windows = int(light_windows)
         self.class_names = detector.class_names
+        thresholds = getattr(detector, "thresholds", None)
+        if self.light_windows > 0 and thresholds is not None:
+            lights = np.array([c in LIGHT_STATES for c in detector.model_classes])
+            # the lights are proposed down to the window floor, whatever the detector's own floors (an
+            # evaluation's are lower, the pipeline's higher): both open the same windows
+            self._proposal_floors = np.where(lights & np.isfinite(thresholds),
+                                             np.minimum(thresholds, WINDOW_FLOOR), thresholds).astype(np.float32)
+            self._own_floors = dict(zip(detector.model_classes, thresholds.tolist()))
+        else:
+            self.light_windows = 0  # a test double without the session's floors: no windows
 
     def __getattr__(self, name: str):  # session facts and methods (detect_windows, seen) of the wrapped detector
         return getattr(self.inner, name)
@@ -69,7 +103,46 @@ class EnlargingDetector:
         return [d for d in in_frame_pixels(self.inner.detect(seen), seen.shape[:2], image.shape[:2])
                 if d.box[3] - d.box[1] < SMALL_PX]
 
+    def has_light_windows(self, hw: tuple[int, int]) -> bool:
+        """Whether a frame of ``hw`` pixels gets light windows: not enlarged whole, and seen by the first pass
+        at its own scale (a frame letterboxed down or shrunk coarse-to-fine is not enlarged here)."""
+        return self.light_windows > 0 and self.scale(hw) == 1.0 and self.inner.fixed_hw is None and \
+            first_pass_scale(self.inner, hw) == 1.0
+
+    def windows(self, image: np.ndarray, proposed: Sequence[Detection]) -> list[tuple[int, int]]:
+        """Top-left corners of the light windows: one per light proposal under ``SMALL_PX`` tall and at least
+        ``WINDOW_FLOOR`` sure, surest first, none for a proposal inside an earlier window."""
+        h, w = image.shape[:2]
+        bottom = self.inner.seen_height(h)  # no window reaches below what the detector sees
+        if bottom < WINDOW or w < WINDOW:
+            return []
+        corners: list[tuple[int, int]] = []
+        for d in sorted(proposed, key=lambda d: -d.conf):
+            x1, y1, x2, y2 = d.box
+            if d.cls not in LIGHT_STATES or y2 - y1 >= SMALL_PX or d.conf < WINDOW_FLOOR:
+                continue
+            if any(x + INSIDE_MARGIN <= x1 and y + INSIDE_MARGIN <= y1 and x2 <= x + WINDOW - INSIDE_MARGIN
+                   and y2 <= y + WINDOW - INSIDE_MARGIN for x, y in corners):
+                continue
+            cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
+            corners.append((int(min(max(0, round(cx - WINDOW / 2)), w - WINDOW)),
+                            int(min(max(0, round(cy - WINDOW / 2)), bottom - WINDOW))))
+            if len(corners) >= self.light_windows:
+                break
+        return corners
+
+    def small_lights_in_windows(self, image: np.ndarray, proposed: Sequence[Detection]) -> list[Detection]:
+        """The light windows' detections of lights under ``SMALL_PX`` tall, in ``image``'s pixels."""
+        corners = self.windows(image, proposed)
+        return [d for d in self.inner.detect_windows(image, corners, WINDOW, WINDOW_SIDE)
+                if d.cls in LIGHT_STATES and d.box[3] - d.box[1] < SMALL_PX]
+
     def detect(self, image: np.ndarray) -> list[Detection]:
-        found = self.inner.detect(image)
-        small = self.small_in_enlarged(image)
+        if isinstance(image, np.ndarray) and image.ndim == 3 and self.has_light_windows(image.shape[:2]):
+            proposed = self.inner.detect_at(image, self._proposal_floors)
+            found = [d for d in proposed if d.conf >= self._own_floors[d.cls]]  # what the detector reports
+            small = self.small_lights_in_windows(image, proposed)
+        else:
+            found = self.inner.detect(image)
+            small = self.small_in_enlarged(image)
         return sorted(found + small, key=lambda d: -d.conf) if small else found

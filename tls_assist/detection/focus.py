@@ -59,6 +59,18 @@ def _inside(box: Sequence[float], corner: tuple[int, int], size: int, margin: fl
         box[3] <= y + size - margin
 
 
+def first_pass_scale(detector, hw: tuple[int, int]) -> float:
+    """The scale at which the first pass of ``detector`` (an ``OnnxDetector``, or a layer over one) sees a frame
+    of ``hw`` pixels: its letterbox scale, times the coarse-to-fine shrinking where a ``FocusDetector`` among its
+    layers sees the frame shrunk first."""
+    focus = detector
+    while not isinstance(focus, FocusDetector) and "inner" in vars(focus):
+        focus = vars(focus)["inner"]
+    shrink = focus.scale(hw) if isinstance(focus, FocusDetector) else 1.0
+    h, w = round(hw[0] * shrink), round(hw[1] * shrink)
+    return shrink * detector.plan((detector.seen_height(h), w)).scale
+
+
 class FocusDetector:
     """Wraps an ``OnnxDetector``: frames whose longest side is over ``max_side`` are seen shrunk to it, and up
     to ``max_windows`` full-resolution windows around its small proposals of at least ``window_floor`` (whatever

@@ -24,6 +24,7 @@ class StageOptions:
     panorama_focus_imgsz: int = 0
     coarse_factor: int = 0
     min_imgsz: int = 0
+    small_light_windows: int = 0
     lamp_look_windows: int = 0
     lamp_look_zoom: float = 1.5
     lamp_look_rows: float = 1.0
@@ -35,6 +36,7 @@ class StageOptions:
                    coarse_factor=detection.coarse_factor,
                    # the detector would shrink anything larger than imgsz back to it
                    min_imgsz=min(detection.min_imgsz, detection.imgsz),
+                   small_light_windows=detection.small_light_windows,
                    lamp_look_windows=detection.lamp_look_windows, lamp_look_zoom=detection.lamp_look_zoom,
                    # the second look searches no lower than the detector sees
                    lamp_look_rows=min(detection.lamp_look_rows, detection.rows))
@@ -54,8 +56,9 @@ def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Map
     """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower) seen coarse-to-fine on
     frames longer than ``focus_imgsz`` (:class:`FocusDetector`; 0 = never), with its coarse pass for objects too
     large for it (``coarse_factor`` > 1, :class:`CoarsePassDetector`) and, on frames with a longest side under
-    ``min_imgsz``, a view enlarged toward it (at most 2x) for small objects (:class:`EnlargingDetector`; 0 =
-    never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then the
+    ``min_imgsz``, a view enlarged toward it (at most 2x) for small objects, on the others seen at their own
+    scale up to ``small_light_windows`` windows around small light proposals enlarged (:class:`EnlargingDetector`;
+    0 = never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then the
     crop classifiers holding each class to ``floors``. ``operating`` (default ``floors``): the thresholds of actual
     use where ``floors`` are lower (an evaluation's AP run), see :class:`LampLookDetector` and
     :class:`TwoStageDetector`."""
@@ -64,8 +67,8 @@ def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Map
         detector = FocusDetector(detector, options.focus_imgsz)
     if options.coarse_factor > 1:
         detector = CoarsePassDetector(detector, options.coarse_factor)
-    if options.min_imgsz > 0:
-        detector = EnlargingDetector(detector, options.min_imgsz)
+    if options.min_imgsz > 0 or options.small_light_windows > 0:
+        detector = EnlargingDetector(detector, options.min_imgsz, options.small_light_windows)
     if options.lamp_look_windows > 0 and any(c in LIGHT_STATES for c in detector.class_names):
         detector = LampLookDetector(detector, options.lamp_look_windows, options.lamp_look_zoom,
                                     options.lamp_look_rows, operating)

@@ -45,6 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-imgsz", type=int, metavar="PX",
                    help="frames whose longest side is shorter are also seen enlarged to it, for small objects, "
                         "0 = never (default: detection.min_imgsz of the config)")
+    p.add_argument("--small-light-windows", type=int, metavar="N",
+                   help="frames not enlarged whole and seen at their own scale: up to N windows around small light "
+                        "proposals seen enlarged 2x, 0 = off (default: detection.small_light_windows of the config)")
     p.add_argument("--conf", type=float, help="one operating confidence for every class (default: the config's "
                                                "light_conf / sign_conf)")
     p.add_argument("--nms-iou", type=float, help="NMS IoU (default: detection.nms_iou of the config)")
@@ -84,8 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: The flags that set the ``detection`` config entry of their name for this evaluation (checked as the config
 #: checks it; its meaning is the config's).
-CONFIG_FLAGS = ("imgsz", "focus_imgsz", "panorama_focus_imgsz", "coarse_factor", "min_imgsz", "rows",
-                "lamp_look_windows")
+CONFIG_FLAGS = ("imgsz", "focus_imgsz", "panorama_focus_imgsz", "coarse_factor", "min_imgsz",
+                "small_light_windows", "rows", "lamp_look_windows")
 
 
 def _with_flags(args: argparse.Namespace, config: Any) -> Any:
