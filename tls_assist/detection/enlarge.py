@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 
 from tls_assist.detection.base import in_frame_pixels
-from tls_assist.detection.focus import INSIDE_MARGIN, first_pass_scale
+from tls_assist.detection.focus import INSIDE_MARGIN, first_pass_scale, windows_around
 from tls_assist.types import LIGHT_STATES, Detection
 
 #: The most a frame is enlarged: the training tiles were enlarged up to 2x, so a frame enlarged more shows
@@ -116,20 +116,11 @@ class EnlargingDetector:
         bottom = self.inner.seen_height(h)  # no window reaches below what the detector sees
         if bottom < WINDOW or w < WINDOW:
             return []
-        corners: list[tuple[int, int]] = []
-        for d in sorted(proposed, key=lambda d: -d.conf):
-            x1, y1, x2, y2 = d.box
-            if d.cls not in LIGHT_STATES or y2 - y1 >= SMALL_PX or d.conf < WINDOW_FLOOR:
-                continue
-            if any(x + INSIDE_MARGIN <= x1 and y + INSIDE_MARGIN <= y1 and x2 <= x + WINDOW - INSIDE_MARGIN
-                   and y2 <= y + WINDOW - INSIDE_MARGIN for x, y in corners):
-                continue
-            cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
-            corners.append((int(min(max(0, round(cx - WINDOW / 2)), w - WINDOW)),
-                            int(min(max(0, round(cy - WINDOW / 2)), bottom - WINDOW))))
-            if len(corners) >= self.light_windows:
-                break
-        return corners
+        return windows_around(
+            proposed, lambda d: d.cls in LIGHT_STATES and d.box[3] - d.box[1] < SMALL_PX and d.conf >= WINDOW_FLOOR,
+            WINDOW, self.light_windows, lambda cx, cy: (int(min(max(0, round(cx - WINDOW / 2)), w - WINDOW)),
+                                                        int(min(max(0, round(cy - WINDOW / 2)), bottom - WINDOW))),
+            INSIDE_MARGIN)
 
     def small_lights_in_windows(self, image: np.ndarray, proposed: Sequence[Detection]) -> list[Detection]:
         """The light windows' detections of lights under ``SMALL_PX`` tall, in ``image``'s pixels."""

@@ -16,7 +16,7 @@ the second look's (:mod:`lamp_look`), which looks at full resolution anyway.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -57,6 +57,21 @@ def _inside(box: Sequence[float], corner: tuple[int, int], size: int, margin: fl
     x, y = corner
     return box[0] >= x + margin and box[1] >= y + margin and box[2] <= x + size - margin and \
         box[3] <= y + size - margin
+
+
+def windows_around(found: Sequence[Detection], wanted: Callable[[Detection], bool], size: int, max_windows: int,
+                   place: Callable[[float, float], tuple[int, int]], margin: float = 0.0) -> list[tuple[int, int]]:
+    """Top-left corners of up to ``max_windows`` windows of ``size`` pixels: one per detection of ``found`` that
+    ``wanted`` accepts, surest first, none for one already inside an earlier window (``margin`` pixels in);
+    ``place`` gives the corner of the window around a box centre (x, y)."""
+    corners: list[tuple[int, int]] = []
+    for d in sorted(found, key=lambda d: -d.conf):
+        if len(corners) >= max_windows:
+            break
+        if not wanted(d) or any(_inside(d.box, c, size, margin) for c in corners):
+            continue
+        corners.append(place((d.box[0] + d.box[2]) / 2, (d.box[1] + d.box[3]) / 2))
+    return corners
 
 
 def first_pass_scale(detector, hw: tuple[int, int]) -> float:
@@ -122,21 +137,12 @@ class FocusDetector:
         surest first, none for a proposal already inside an earlier window."""
         h, w = image.shape[:2]
         bottom = self.inner.seen_height(h)  # no window reaches below what the detector sees
-        size = WINDOW
-        if self.max_windows <= 0 or bottom < size or w < size:
+        if bottom < WINDOW or w < WINDOW:
             return []
-        corners: list[tuple[int, int]] = []
-        for d in sorted(found, key=lambda d: -d.conf):
-            x1, y1, x2, y2 = d.box
-            if y2 - y1 >= SMALL_PX or d.conf < self.window_floor:
-                continue
-            if any(_inside(d.box, c, size, 0.0) for c in corners):
-                continue
-            cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
-            corners.append((_on_grid(cx - size / 2, w - size), _on_grid(cy - size / 2, bottom - size)))
-            if len(corners) >= self.max_windows:
-                break
-        return corners
+        return windows_around(
+            found, lambda d: d.box[3] - d.box[1] < SMALL_PX and d.conf >= self.window_floor, WINDOW,
+            self.max_windows, lambda cx, cy: (_on_grid(cx - WINDOW / 2, w - WINDOW), _on_grid(cy - WINDOW / 2,
+                                                                                             bottom - WINDOW)))
 
     def detect(self, image: np.ndarray) -> list[Detection]:
         if not isinstance(image, np.ndarray) or image.ndim != 3 or self.scale(image.shape[:2]) == 1.0:
