@@ -145,7 +145,7 @@ class DetectionConfig:
         "own scale: up to this many 80 px windows around light proposals under 25 px tall (at least 0.03 sure) are "
         "seen enlarged 2x, and their lights under 25 px join the frame's: a head of 10-15 px is 2.5-4 px wide, too "
         "few pixels for a box to reach IoU 0.5 (held-out real heads of 10-15 px at full size: recall 0.750 -> "
-        "0.844; about 3 ms a window on a 2-core CPU); 0 = off"
+        "0.844; 1-2 windows a frame there, ~3-4 ms each on a 2-core CPU); 0 = off"
     )
     focus_imgsz: int = param(
         0, "frames whose longest side is longer are first seen shrunk to it, and only their small proposals "
