@@ -37,6 +37,36 @@ def head(lamps: list[tuple[float, tuple[int, int, int]]], h: int = 30, w: int = 
     return img
 
 
+class WindowSession:
+    """A session double for the layers that open windows (coarse-to-fine, small-light windows): ``proposed`` is
+    what a pass at the floors asked for finds, ``windowed`` what the windows find, each box kept when it lies
+    inside one of them; remembers the shapes, floors and corners it was asked for, and checks each window's sizes
+    (frame and network pixels) against ``window``."""
+
+    model_classes = class_names = list(ALL_CLASSES)
+    fixed_hw = None
+
+    def __init__(self, proposed=(), windowed=(), floor=0.0625, rows=0.8, window=(None, None)):
+        self.proposed, self.windowed, self.window = list(proposed), list(windowed), window
+        self.thresholds = np.full(len(ALL_CLASSES), floor, np.float32)
+        self.rows = rows
+        self.shapes, self.floors, self.corners = [], [], []
+
+    def seen_height(self, height):
+        return int(round(height * self.rows))
+
+    def detect_at(self, image, floors):
+        self.shapes.append(image.shape[:2])
+        self.floors.append(np.asarray(floors))
+        return [d for d in self.proposed if d.conf >= floors[ALL_CLASSES.index(d.cls)]]
+
+    def detect_windows(self, image, corners, size, side):
+        assert (size, side) == self.window
+        self.corners.append(list(corners))
+        return [d for d in self.windowed if any(x <= d.box[0] and d.box[2] <= x + size and y <= d.box[1] and
+                                                d.box[3] <= y + size for x, y in corners)]
+
+
 class FixedDetector:
     """A detector double that reports the same detections for every image."""
 

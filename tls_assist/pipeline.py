@@ -82,9 +82,11 @@ class Pipeline:
                 second[family] = [CropClassifier(path)] if path is not None else []
                 proposals[family] = proposal_thresholds(conf, second[family])
         stitching = self.config.preprocessing.multi_view  # else no panorama is ever made: no session for it
-        files = {view: {family: str(Path(det.model_file(families[family][1], stitching and view == VIEW_STITCHED)
-                                         ).resolve())
-                        for family in proposals}
+
+        def model_path(family: str, view: str) -> str:
+            return str(Path(det.model_file(families[family][1], stitching and view == VIEW_STITCHED)).resolve())
+
+        files = {view: {family: model_path(family, view) for family in proposals}
                  for view in (VIEW_SINGLE, VIEW_STITCHED)}
         # One session per distinct model file: a fused model runs once per frame for lights and signs.
         by_file: dict[str, dict[str, float]] = {}

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from factories import LAMP_LOOK as LOOK
+from factories import LAMP_LOOK as LOOK, WindowSession
 from tls_assist.config import DEFAULT_MODEL, LIGHT_CLASSIFIER
 from tls_assist.detection import (CropClassifier, EnlargingDetector, OnnxDetector, StageOptions, TwoStageDetector,
                                   detection_stage, layers)
@@ -96,37 +96,17 @@ def test_the_shipped_stage_on_a_half_size_frame_finds_more_lights_and_keeps_the_
 
 # --- light windows: frames not enlarged whole, seen enlarged around their small light proposals ------------------
 
-class WindowSession:
-    """A session double for the light windows: ``proposed`` in the frame's pixels (filtered at the floors asked
-    for), ``windowed`` what the enlarged windows find; remembers what it was asked."""
+class LightWindowSession(WindowSession):
+    """The window layers' session double with the frame's own pass (at its own floors) and 80 px windows seen 2x."""
 
-    model_classes = class_names = list(ALL_CLASSES)
-    fixed_hw = None
-
-    def __init__(self, proposed=(), windowed=(), floor=0.0625, rows=0.8):
-        self.proposed, self.windowed = list(proposed), list(windowed)
-        self.thresholds = np.full(len(ALL_CLASSES), floor, np.float32)
-        self.rows = rows
-        self.floors, self.corners = [], []
-
-    def seen_height(self, height):
-        return int(round(height * self.rows))
+    def __init__(self, proposed=(), windowed=()):
+        super().__init__(proposed, windowed, window=(WINDOW, WINDOW_SIDE))
 
     def plan(self, hw):
         return plan_letterbox(hw, 1280, None)
 
     def detect(self, image):
         return self.detect_at(image, self.thresholds)
-
-    def detect_at(self, image, floors):
-        self.floors.append(np.asarray(floors))
-        return [d for d in self.proposed if d.conf >= floors[ALL_CLASSES.index(d.cls)]]
-
-    def detect_windows(self, image, corners, size, side):
-        assert (size, side) == (WINDOW, WINDOW_SIDE)  # 80 frame pixels seen 2x
-        self.corners.append(list(corners))
-        return [d for d in self.windowed if any(x <= d.box[0] and d.box[2] <= x + size and y <= d.box[1] and
-                                                d.box[3] <= y + size for x, y in corners)]
 
 
 FRAME = np.zeros((380, 640, 3), np.uint8)
@@ -146,14 +126,14 @@ FAR_RED = Detection("red", 0.4, (600.0, 20.0, 604.0, 34.0))  # near the frame's 
     ([replace(SMALL_RED, cls="stop")], []),  # signs get none: the enlarged view's small signs were false alarms
 ])
 def test_small_light_proposals_open_windows(proposed, corners):
-    session = WindowSession(proposed)
+    session = LightWindowSession(proposed)
     EnlargingDetector(session, 640, light_windows=8).detect(FRAME)
     assert session.corners == ([corners] if corners else [[]])
 
 
 def test_windows_stop_at_the_most_allowed():
     heads = [Detection("red", 0.9 - i / 100, (20.0 + 90 * i, 100.0, 24.0 + 90 * i, 112.0)) for i in range(6)]
-    session = WindowSession(heads)
+    session = LightWindowSession(heads)
     EnlargingDetector(session, 640, light_windows=4).detect(FRAME)
     assert len(session.corners[0]) == 4 and session.corners[0][0][0] == 0  # the four surest, first at the edge
 
@@ -164,7 +144,7 @@ def test_windows_stop_at_the_most_allowed():
     ([Detection("speed_30", 0.7, (299.0, 98.0, 311.0, 110.0))], False),  # signs are not taken from the windows
 ])
 def test_the_windows_add_their_small_lights(windowed, joined):
-    session = WindowSession([SMALL_RED], windowed)
+    session = LightWindowSession([SMALL_RED], windowed)
     found = EnlargingDetector(session, 640, light_windows=8).detect(FRAME)
     assert found[0] == SMALL_RED or joined
     assert (windowed[0] in found) == joined and SMALL_RED in found
@@ -179,7 +159,7 @@ def test_the_windows_add_their_small_lights(windowed, joined):
     ((760, 1280), 8, 640, False),  # seen coarse-to-fine: the focus windows look at its small proposals
 ])
 def test_which_frames_get_light_windows(hw, light_windows, focus, windows):
-    session = WindowSession()
+    session = LightWindowSession()
     session.detect_windows = lambda image, corners, size, side: []
     stage = detection_stage(session, [], {c: 0.25 for c in ALL_CLASSES}, 0.5,
                             StageOptions(min_imgsz=640, small_light_windows=light_windows, focus_imgsz=focus))
@@ -189,7 +169,7 @@ def test_which_frames_get_light_windows(hw, light_windows, focus, windows):
 
 def test_the_frames_own_detections_are_those_at_the_detectors_floors():
     quiet = Detection("red", 0.04, (100.0, 100.0, 104.0, 112.0))  # opens a window, not reported itself
-    session = WindowSession([SMALL_RED, quiet])
+    session = LightWindowSession([SMALL_RED, quiet])
     found = EnlargingDetector(session, 640, light_windows=8).detect(FRAME)
     assert found == [SMALL_RED] and len(session.corners[0]) == 2
     assert session.floors[0][ALL_CLASSES.index("red")] == pytest.approx(WINDOW_FLOOR)  # lights proposed lower

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from factories import WindowSession
 from tls_assist.config import DEFAULT_MODEL
 from tls_assist.detection import FocusDetector, OnnxDetector
 from tls_assist.detection.focus import REPLACED_PX, SMALL_PX, STRIDE, WINDOW, WINDOW_FLOOR
@@ -18,36 +19,16 @@ from tls_assist.types import ALL_CLASSES, LIGHT_STATES, Detection, iou
 FRAME = np.zeros((720, 1280, 3), np.uint8)  # shrunk to 640 wide: half size
 
 
-class Session:
-    """A session double: ``shrunk`` in the shrunk frame's pixels, ``windowed`` in the frame's; remembers what it
-    was asked."""
-
-    model_classes = class_names = list(ALL_CLASSES)
-    fixed_hw = None
+class Session(WindowSession):
+    """The window layers' session double: ``shrunk`` in the shrunk frame's pixels, ``windowed`` in the frame's;
+    the windows run at full resolution (not enlarged)."""
 
     def __init__(self, shrunk=(), windowed=(), floor=0.0625, rows=0.8):
-        self.shrunk, self.windowed = list(shrunk), list(windowed)
-        self.thresholds = np.full(len(ALL_CLASSES), floor, np.float32)
-        self.rows = rows
-        self.shapes, self.corners, self.floors = [], [], []
-
-    def seen_height(self, height):
-        return int(round(height * self.rows))
+        super().__init__(shrunk, windowed, floor, rows, window=(WINDOW, WINDOW))
 
     def detect(self, image):
         self.shapes.append(image.shape[:2])
         return []
-
-    def detect_at(self, image, floors):
-        self.shapes.append(image.shape[:2])
-        self.floors.append(floors)
-        return [d for d in self.shrunk if d.conf >= floors[ALL_CLASSES.index(d.cls)]]
-
-    def detect_windows(self, image, corners, size, side):
-        assert size == side == WINDOW  # full resolution: windows are not enlarged
-        self.corners.append(list(corners))
-        return [d for d in self.windowed if any(x <= d.box[0] and d.box[2] <= x + size and y <= d.box[1] and
-                                                d.box[3] <= y + size for x, y in corners)]
 
 
 def half(cls, conf, box):

@@ -54,6 +54,11 @@ WINDOW = int(WINDOW_SIDE / MAX_ENLARGEMENT)
 WINDOW_FLOOR = 0.03
 
 
+def _centred(centre: float, extent: int) -> int:
+    """The first pixel of a light window centred on ``centre``, moved inside [0, ``extent``)."""
+    return int(min(max(0, round(centre - WINDOW / 2)), extent - WINDOW))
+
+
 class EnlargingDetector:
     """Wraps a detector's proposals (an ``OnnxDetector``, with its coarse pass): a frame whose longest side is
     under ``min_side`` pixels is also enlarged toward it (aspect kept, bilinear, at most ``MAX_ENLARGEMENT``)
@@ -118,9 +123,7 @@ class EnlargingDetector:
             return []
         return windows_around(
             proposed, lambda d: d.cls in LIGHT_STATES and d.box[3] - d.box[1] < SMALL_PX and d.conf >= WINDOW_FLOOR,
-            WINDOW, self.light_windows, lambda cx, cy: (int(min(max(0, round(cx - WINDOW / 2)), w - WINDOW)),
-                                                        int(min(max(0, round(cy - WINDOW / 2)), bottom - WINDOW))),
-            INSIDE_MARGIN)
+            WINDOW, self.light_windows, lambda cx, cy: (_centred(cx, w), _centred(cy, bottom)), INSIDE_MARGIN)
 
     def small_lights_in_windows(self, image: np.ndarray, proposed: Sequence[Detection]) -> list[Detection]:
         """The light windows' detections of lights under ``SMALL_PX`` tall, in ``image``'s pixels."""
