@@ -129,6 +129,11 @@ def test_the_stitched_panorama_may_run_another_build(monkeypatch, int8, cpu_flag
     det = load_config(None, {"detection.int8": int8}).detection
     assert (det.model_file("shipped"), det.model_file("shipped", stitched=True)) == (str(single), str(stitched))
     assert det.model_file("/some/model.onnx", stitched=True) == "/some/model.onnx"
+    # a pipeline that never stitches runs the single frames' build
+    config = load_config(None, {"detection.int8": int8})
+    assert config.panorama_model_file("shipped") == str(stitched)
+    config = load_config(None, {"detection.int8": int8, "preprocessing.multi_view": False})
+    assert config.panorama_model_file("shipped") == str(single)
 
 
 def test_null_model_means_the_shipped_one(tmp_path):

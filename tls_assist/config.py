@@ -251,6 +251,12 @@ class PipelineConfig:
     signs: SignsConfig = field(default_factory=SignsConfig)
     messages: MessagesConfig = field(default_factory=MessagesConfig)
 
+    def panorama_model_file(self, model: str) -> str:
+        """The file ``model`` (a ``light_model`` / ``sign_model`` value) names for the stitched panorama
+        (``DetectionConfig.model_file``); the single frames' where ``preprocessing.multi_view`` is off and no
+        panorama is ever made."""
+        return self.detection.model_file(model, stitched=self.preprocessing.multi_view)
+
     def validate(self) -> "PipelineConfig":
         """Check cross-field rules; raises ConfigError with the key that is wrong."""
         if not (self.lights.enabled or self.signs.enabled):

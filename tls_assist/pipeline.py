@@ -81,10 +81,10 @@ class Pipeline:
                 path = det.classifier_file(family)
                 second[family] = [CropClassifier(path)] if path is not None else []
                 proposals[family] = proposal_thresholds(conf, second[family])
-        stitching = self.config.preprocessing.multi_view  # else no panorama is ever made: no session for it
-
         def model_path(family: str, view: str) -> str:
-            return str(Path(det.model_file(families[family][1], stitching and view == VIEW_STITCHED)).resolve())
+            model = families[family][1]
+            return str(Path(self.config.panorama_model_file(model) if view == VIEW_STITCHED
+                            else det.model_file(model)).resolve())
 
         files = {view: {family: model_path(family, view) for family in proposals}
                  for view in (VIEW_SINGLE, VIEW_STITCHED)}

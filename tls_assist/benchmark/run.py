@@ -106,8 +106,8 @@ def paper_overrides(paths: Mapping[str, Path]) -> dict[str, Any]:
 
 def _config_facts(config: PipelineConfig) -> dict[str, Any]:
     det, pre = config.detection, config.preprocessing
-    stitched = pre.multi_view  # the benchmark's frames are the rig's three views: the panorama's build
-    light, sign = det.model_file(det.light_model, stitched), det.model_file(det.sign_model, stitched)
+    # the benchmark's frames are the rig's three views: the panorama's build
+    light, sign = config.panorama_model_file(det.light_model), config.panorama_model_file(det.sign_model)
     return {"light_model": light, "sign_model": sign, "fused": Path(light).resolve() == Path(sign).resolve(),
             "imgsz": det.imgsz, "threads": det.threads, "backend": det.backend,
             "panorama_hw": [pre.output_height, pre.output_width], "horizon_row": pre.horizon_row,
@@ -365,9 +365,8 @@ def _other_build(options: BenchOptions, base: PipelineConfig, ours: dict[str, An
     det = base.detection
     if SHIPPED not in (det.light_model, det.sign_model):
         return None
-    stitched = base.preprocessing.multi_view
-    shipped = det.model_file(SHIPPED, stitched)
-    forced = dataclasses.replace(det, int8="always").model_file(SHIPPED, stitched)
+    shipped = base.panorama_model_file(SHIPPED)
+    forced = dataclasses.replace(base, detection=dataclasses.replace(det, int8="always")).panorama_model_file(SHIPPED)
     if shipped != str(DEFAULT_MODEL):
         other, int8_model = "never", shipped
     elif det.int8 == "auto" and forced != str(DEFAULT_MODEL):  # float by `auto`'s choice: what `always` would buy

@@ -126,8 +126,7 @@ def _panorama_model(args: argparse.Namespace, config: Any, model: str) -> str | 
     (``detection.int8``); None where it runs ``model`` itself or the rows name their models (``--model``)."""
     if args.model:
         return None
-    det = config.detection
-    panorama = det.model_file(det.light_model, config.preprocessing.multi_view)
+    panorama = config.panorama_model_file(config.detection.light_model)
     return None if Path(panorama).resolve() == Path(model).resolve() else panorama
 
 
