@@ -163,9 +163,11 @@ def test_real_lights_join_the_training_tiles_only_when_asked(tmp_path):
 
 
 @needs_data
-@pytest.mark.parametrize("field, origin", [("distractors_per_frame", "distractor"), ("windows_per_frame", "window")])
-def test_look_alikes_change_pixels_never_labels(tmp_path, field, origin):
-    without, with_fakes = _build_without_and_with(tmp_path, **{field: (3,)})
+@pytest.mark.parametrize("field, value, origin", [("distractors_per_frame", (3,), "distractor"),
+                                                  ("windows_per_frame", (3,), "window"),
+                                                  ("low_res_p", 1.0, "low_res")])
+def test_look_alikes_and_low_res_change_pixels_never_labels(tmp_path, field, value, origin):
+    without, with_fakes = _build_without_and_with(tmp_path, **{field: value})
     assert origin not in without["sign_origins"]["train"]
     assert with_fakes["sign_origins"]["train"][origin] >= 12
     assert with_fakes["boxes"] == without["boxes"]
@@ -176,6 +178,16 @@ def test_look_alikes_change_pixels_never_labels(tmp_path, field, origin):
     assert _files(a, "images", "val") == _files(b, "images", "val")  # the held-out town is never touched
 
 
+@pytest.mark.parametrize("factor, blurred", [(1.0, False), (0.75, True), (0.4, True)])
+def test_low_res_keeps_the_tile_size_and_spreads_a_thin_head(factor, blurred):
+    tile = np.zeros((64, 64, 3), np.uint8)
+    tile[20:40, 31:33] = 255  # a bright head two pixels wide
+    out = ds.low_res(tile, factor)
+    assert out.shape == tile.shape and out.dtype == np.uint8
+    lit_columns = int((out[30].max(axis=1) > 32).sum())
+    assert (lit_columns > 2) == blurred and (np.array_equal(out, tile)) != blurred
+
+
 @pytest.mark.parametrize("settings, expected", [
     ([], {}),
     (["distractors_per_frame=[0, 1, 2]"], {"distractors_per_frame": (0, 1, 2)}),
@@ -183,6 +195,7 @@ def test_look_alikes_change_pixels_never_labels(tmp_path, field, origin):
     (["real_lights_per_frame=[0, 1, 2]"], {"real_lights_per_frame": (0, 1, 2)}),
     (["downscale_p=0.3", "variants_per_frame=3"], {"downscale_p": 0.3, "variants_per_frame": 3}),
     (["upscale_range=[1.2, 1.8]", "rare_state_centre=true"], {"upscale_range": (1.2, 1.8), "rare_state_centre": True}),
+    (["low_res_p=0.25", "low_res_range=[0.5, 0.7]"], {"low_res_p": 0.25, "low_res_range": (0.5, 0.7)}),
 ])
 def test_dataset_config_from_settings(settings, expected):
     cfg = ds.dataset_config(3, {"tile": 320}, settings, data_root="/data")

@@ -61,6 +61,7 @@ DISTRACTOR_SEED_OFFSET = 3000
 WINDOW_SEED_OFFSET = 4000
 RELIGHT_SEED_OFFSET = 5000
 PANORAMA_SEED_OFFSET = 6000
+LOW_RES_SEED_OFFSET = 7000
 
 
 DEVELOPER_DATA = Path("/work/shared/data")  # where the developer machines keep the data packs
@@ -114,6 +115,11 @@ class DatasetConfig:
     # (``panorama``: objects 1.6x their size, re-sampled, the frame's content amid padding), as the pipeline sees
     # the agent's cameras; their tiles are never enlarged further; 0 keeps the draws of a build without it
     panorama_p: float = 0.0
+    # share of training tiles seen at a lower resolution: shrunk by a factor from ``low_res_range`` and enlarged
+    # back (``low_res``), as the pipeline enlarges a camera image smaller than ``detection.min_imgsz``: a small
+    # head then shows as a blur a pixel or two wider than its box; 0 keeps the draws of a build without it
+    low_res_p: float = 0.0
+    low_res_range: tuple = (0.4, 0.75)
     gtsrb_val_fraction: float = 0.2
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
@@ -238,6 +244,14 @@ def cut_tile(image: np.ndarray, boxes: Sequence, window: Sequence[float], tile: 
     return out, kept
 
 
+def low_res(tile: np.ndarray, factor: float) -> np.ndarray:
+    """``tile`` as a camera image ``factor`` times its resolution shows it once enlarged back to the same size:
+    shrunk with area averaging (the camera's coarser pixels), enlarged bilinearly (the pipeline's enlargement)."""
+    h, w = tile.shape[:2]
+    small = cv2.resize(tile, (max(1, round(w * factor)), max(1, round(h * factor))), interpolation=cv2.INTER_AREA)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
 def _object_window(rng: np.random.Generator, box: Sequence[float], W: int, H: int, size: float) -> tuple:
     x1, y1, x2, y2 = box
     # place the object at a random position inside the window (10-90 %), then clip the window into the frame
@@ -312,6 +326,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
     window_rng = np.random.default_rng(cfg.seed + WINDOW_SEED_OFFSET)
     relight_rng = np.random.default_rng(cfg.seed + RELIGHT_SEED_OFFSET)
     panorama_rng = np.random.default_rng(cfg.seed + PANORAMA_SEED_OFFSET)
+    low_res_rng = np.random.default_rng(cfg.seed + LOW_RES_SEED_OFFSET)
 
     stems = list_carla(root)
     if limit_frames:
@@ -416,6 +431,9 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
                 else:
                     win = _random_window(rng, W, H, cfg.tile / scale)
                 t, tb = cut_tile(img, boxes, win, cfg.tile, cfg.min_visible, cfg.min_box_px)
+                if cfg.low_res_p and low_res_rng.random() < cfg.low_res_p:
+                    t = low_res(t, float(low_res_rng.uniform(*cfg.low_res_range)))
+                    origin_counts["train"]["low_res"] += 1
                 save("train", f"{stem}_v{v}_t{k}", t, tb)
     # extra random (mostly negative) tiles from training frames, native scale, no composites
     train_stems = [s for s in stems if not s.startswith(VAL_TOWNS)]
