@@ -141,11 +141,12 @@ class DetectionConfig:
         "frames (640 px wide); larger frames are seen once; at most detection.imgsz is used; 0 = off"
     )
     small_light_windows: int = param(
-        8, "frames not enlarged whole (longest side at least detection.min_imgsz) that the detector sees at their "
-        "own scale: up to this many 80 px windows around light proposals under 25 px tall (at least 0.03 sure) are "
-        "seen enlarged 2x, and their lights under 25 px join the frame's: a head of 10-15 px is 2.5-4 px wide, too "
-        "few pixels for a box to reach IoU 0.5 (held-out real heads of 10-15 px at full size: recall 0.750 -> "
-        "0.844; 1-2 windows a frame there, ~3-4 ms each on a 2-core CPU); 0 = off"
+        8, "frames the detector sees at their own scale (longest side at least detection.min_imgsz, not letterboxed "
+        "down, not coarse-to-fine), and the enlarged view of smaller ones: up to this many 80 px windows around "
+        "light proposals under 25 px tall (at least 0.03 sure) are seen enlarged 2x, and their lights under 25 px "
+        "join the frame's: a head of 10-15 px is 2.5-4 px wide, too few pixels for a box to reach IoU 0.5 "
+        "(held-out real heads of 10-15 px at full size: recall 0.750 -> 0.844; CARLA's at half size 0.6 -> 0.7; "
+        "0.5-1.6 windows a frame there, ~3-4 ms each on a 2-core CPU); 0 = off"
     )
     focus_imgsz: int = param(
         0, "frames whose longest side is longer are first seen shrunk to it, and only their small proposals "

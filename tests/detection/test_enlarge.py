@@ -167,6 +167,15 @@ def test_which_frames_get_light_windows(hw, light_windows, focus, windows):
     assert enlarging.has_light_windows(hw) is windows
 
 
+def test_the_enlarged_view_of_a_small_frame_gets_light_windows_of_its_own():
+    windowed = Detection("red", 0.7, (299.0, 98.0, 305.0, 113.0))  # in the enlarged view's pixels
+    session = LightWindowSession([SMALL_RED], [windowed])
+    found = EnlargingDetector(session, 640, light_windows=8).detect(np.zeros((190, 320, 3), np.uint8))
+    assert session.shapes == [(190, 320), (380, 640)]  # the frame as it is (no windows), then enlarged 2x
+    assert session.corners == [[(262, 66)]]  # around the enlarged view's small proposal, in its pixels
+    assert Detection("red", 0.7, (149.5, 49.0, 152.5, 56.5)) in found  # back in the frame's pixels
+
+
 def test_the_frames_own_detections_are_those_at_the_detectors_floors():
     quiet = Detection("red", 0.04, (100.0, 100.0, 104.0, 112.0))  # opens a window, not reported itself
     session = LightWindowSession([SMALL_RED, quiet])

@@ -24,7 +24,10 @@ seen enlarged ``MAX_ENLARGEMENT`` times, whose light detections under ``SMALL_PX
 enlarged whole frame's small signs were mostly false alarms: 10 -> 17 on the held-out frames). Measured on the
 held-out town at full size (``tls-assist eval --small-light-windows 8`` against ``0``, eleventh session): real
 heads of 10-15 px 0.750 -> 0.844 of 64, lights of 15 px or more 0.991 / 0.990 -> 1.000 / 0.991; the whole
-frame enlarged 2x instead (``--min-imgsz 1280``): 0.875 and 1.000 / 1.000, at four times the cost.
+frame enlarged 2x instead (``--min-imgsz 1280``): 0.875 and 1.000 / 1.000, at four times the cost. The enlarged
+view of a small frame is a frame at the detector's scale like any other, and gets light windows too (twelfth
+session, against windows on frames at their own scale only): CARLA's heads of 10-15 px at half size 0.6 -> 0.7 of
+10, real ones 0.844 -> 0.857 of 77; at three-quarter size lights of 15 px or more 0.990 / 0.934 -> 1.000 / 0.925.
 """
 
 from __future__ import annotations
@@ -62,9 +65,9 @@ def _centred(centre: float, extent: int) -> int:
 class EnlargingDetector:
     """Wraps a detector's proposals (an ``OnnxDetector``, with its coarse pass): a frame whose longest side is
     under ``min_side`` pixels is also enlarged toward it (aspect kept, bilinear, at most ``MAX_ENLARGEMENT``)
-    and its detections there under ``SMALL_PX`` tall join the frame's own, in the frame's pixels. A frame at least
-    that large, seen at its own scale, has up to ``light_windows`` windows around its small light proposals seen
-    enlarged instead, their small lights joining the frame's (0 = none: seen once)."""
+    and its detections there under ``SMALL_PX`` tall join the frame's own, in the frame's pixels. A frame the
+    detector sees at its own scale (one at least that large, or the enlarged view) has up to ``light_windows``
+    windows around its small light proposals seen enlarged, their small lights joining its own (0 = none)."""
 
     def __init__(self, detector, min_side: int, light_windows: int = 0) -> None:
         self.inner = detector
@@ -100,12 +103,12 @@ class EnlargingDetector:
 
     def small_in_enlarged(self, image: np.ndarray) -> list[Detection]:
         """The enlarged view's detections under ``SMALL_PX`` tall, in ``image``'s pixels ([] when the frame is
-        not enlarged)."""
-        # anything but an H x W x C array is left to the detector, whose error names what was given
-        seen = self.enlarged(image) if isinstance(image, np.ndarray) and image.ndim == 3 else image
+        not enlarged). The enlarged view is a frame at the detector's scale like any other: its small light
+        proposals get light windows too."""
+        seen = self.enlarged(image)
         if seen is image:
             return []
-        return [d for d in in_frame_pixels(self.inner.detect(seen), seen.shape[:2], image.shape[:2])
+        return [d for d in in_frame_pixels(self.seen_as_it_is(seen), seen.shape[:2], image.shape[:2])
                 if d.box[3] - d.box[1] < SMALL_PX]
 
     def has_light_windows(self, hw: tuple[int, int]) -> bool:
@@ -131,12 +134,21 @@ class EnlargingDetector:
         return [d for d in self.inner.detect_windows(image, corners, WINDOW, WINDOW_SIDE)
                 if d.cls in LIGHT_STATES and d.box[3] - d.box[1] < SMALL_PX]
 
+    def seen_as_it_is(self, image: np.ndarray) -> list[Detection]:
+        """The detector's detections of ``image`` at its own scale, with the small lights of its light windows
+        where it gets them (:meth:`has_light_windows`)."""
+        if not self.has_light_windows(image.shape[:2]):
+            return self.inner.detect(image)
+        proposed = self.inner.detect_at(image, self._proposal_floors)
+        found = [d for d in proposed if d.conf >= self._own_floors[d.cls]]  # what the detector reports
+        return _joined(found, self.small_lights_in_windows(image, proposed))
+
     def detect(self, image: np.ndarray) -> list[Detection]:
-        if isinstance(image, np.ndarray) and image.ndim == 3 and self.has_light_windows(image.shape[:2]):
-            proposed = self.inner.detect_at(image, self._proposal_floors)
-            found = [d for d in proposed if d.conf >= self._own_floors[d.cls]]  # what the detector reports
-            small = self.small_lights_in_windows(image, proposed)
-        else:
-            found = self.inner.detect(image)
-            small = self.small_in_enlarged(image)
-        return sorted(found + small, key=lambda d: -d.conf) if small else found
+        if not (isinstance(image, np.ndarray) and image.ndim == 3):
+            return self.inner.detect(image)  # left to the detector, whose error names what was given
+        return _joined(self.seen_as_it_is(image), self.small_in_enlarged(image))
+
+
+def _joined(found: list[Detection], small: list[Detection]) -> list[Detection]:
+    """``found`` with ``small`` added, surest first (``found`` itself when there is nothing to add)."""
+    return sorted(found + small, key=lambda d: -d.conf) if small else found

@@ -56,9 +56,9 @@ def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Map
     """``detector`` (proposing at the floors :func:`proposal_thresholds` gives, or lower) seen coarse-to-fine on
     frames longer than ``focus_imgsz`` (:class:`FocusDetector`; 0 = never), with its coarse pass for objects too
     large for it (``coarse_factor`` > 1, :class:`CoarsePassDetector`) and, on frames with a longest side under
-    ``min_imgsz``, a view enlarged toward it (at most 2x) for small objects, on the others seen at their own
-    scale up to ``small_light_windows`` windows around small light proposals enlarged (:class:`EnlargingDetector`;
-    0 = never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then the
+    ``min_imgsz``, a view enlarged toward it (at most 2x) for small objects, on frames seen at their own scale
+    (that view included) up to ``small_light_windows`` windows around small light proposals enlarged
+    (:class:`EnlargingDetector`; 0 = never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then the
     crop classifiers holding each class to ``floors``. ``operating`` (default ``floors``): the thresholds of actual
     use where ``floors`` are lower (an evaluation's AP run), see :class:`LampLookDetector` and
     :class:`TwoStageDetector`."""

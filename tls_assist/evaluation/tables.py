@@ -181,7 +181,7 @@ def render(results: Mapping[str, Any]) -> str:
         "* small frames: " + (f"also seen enlarged toward a longest side of {s['min_imgsz']} px (at most "
                               f"{MAX_ENLARGEMENT:g}x), for objects under {SMALL_PX:.0f} px" if s.get("min_imgsz")
                               else "seen as they are"),
-        "* small lights in the other frames seen at their own scale: " + (
+        "* small lights in frames seen at their own scale (and in the enlarged view): " + (
             f"up to {s['small_light_windows']} windows around small light proposals seen enlarged "
             f"{MAX_ENLARGEMENT:g}x, their lights under {SMALL_PX:.0f} px added" if s.get("small_light_windows")
             else "seen as they are"),
