@@ -112,8 +112,9 @@ class EnlargingDetector:
                 if d.box[3] - d.box[1] < SMALL_PX]
 
     def has_light_windows(self, hw: tuple[int, int]) -> bool:
-        """Whether a frame of ``hw`` pixels gets light windows: not enlarged whole, and seen by the first pass
-        at its own scale (a frame letterboxed down or shrunk coarse-to-fine is not enlarged here)."""
+        """Whether a frame of ``hw`` pixels gets light windows as it is: not enlarged whole (a smaller frame gets
+        them in its enlarged view), and seen by the first pass at its own scale (a frame letterboxed down or shrunk
+        coarse-to-fine is not enlarged here)."""
         return self.light_windows > 0 and self.scale(hw) == 1.0 and self.inner.fixed_hw is None and \
             first_pass_scale(self.inner, hw) == 1.0
 
