@@ -58,10 +58,10 @@ def detection_stage(detector, classifiers: Sequence[CropClassifier], floors: Map
     large for it (``coarse_factor`` > 1, :class:`CoarsePassDetector`) and, on frames with a longest side under
     ``min_imgsz``, a view enlarged toward it (at most 2x) for small objects, on frames seen at their own scale
     (that view included) up to ``small_light_windows`` windows around small light proposals enlarged
-    (:class:`EnlargingDetector`; 0 = never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the detector knows lights), then the
-    crop classifiers holding each class to ``floors``. ``operating`` (default ``floors``): the thresholds of actual
-    use where ``floors`` are lower (an evaluation's AP run), see :class:`LampLookDetector` and
-    :class:`TwoStageDetector`."""
+    (:class:`EnlargingDetector`; 0 = never), then the second look at lit lamps (``lamp_look_windows`` > 0 and the
+    detector knows lights), then the crop classifiers holding each class to ``floors``. ``operating`` (default
+    ``floors``): the thresholds of actual use where ``floors`` are lower (an evaluation's AP run), see
+    :class:`LampLookDetector` and :class:`TwoStageDetector`."""
     operating = floors if operating is None else operating
     if options.focus_imgsz > 0:
         detector = FocusDetector(detector, options.focus_imgsz)
