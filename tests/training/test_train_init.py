@@ -40,29 +40,41 @@ def test_parse_init_and_command_line(tmp_path):
     assert tr.command_line(b) == "tls-assist train --preset cpu --seed 0 --run-dir runs/x"
 
 
+@pytest.mark.parametrize("argv, out, recipe", [
+    (["--run-dir", "runs/x"], "runs/x/tls_detector.onnx", "runs/x/recipe.json"),
+    (["--init", "SHIPPED", "--run-dir", "runs/ft"], "runs/ft/tls_detector.onnx", "runs/ft/recipe.json"),
+    (["--run-dir", "runs/x", "--out", "c/m.onnx", "--recipe-out", "c/r.json"], "c/m.onnx", "c/r.json"),
+])
+def test_a_run_writes_into_its_own_directory(argv, out, recipe):
+    """Without --out a run never overwrites the shipped model: a candidate is copied there by hand."""
+    a = tr.parse_args([str(tr.SHIPPED_ONNX) if v == "SHIPPED" else v for v in argv])
+    assert (a.out, a.recipe_out) == (Path(out), Path(recipe))
+    assert tr.MODELS_DIR not in a.out.resolve().parents
+
+
 def test_dataset_settings_reach_the_command_line():
-    a = tr.parse_args(["--init", str(tr.DEFAULT_ONNX), "--dataset-set", "downscale_p=0.3",
+    a = tr.parse_args(["--init", str(tr.SHIPPED_ONNX), "--dataset-set", "downscale_p=0.3",
                        "--dataset-set", "rare_state_centre=true", "--run-dir", "runs/ms"])
     assert a.dataset_set == ["downscale_p=0.3", "rare_state_centre=true"]
     assert "--dataset-set downscale_p=0.3 --dataset-set rare_state_centre=true" in tr.command_line(a)
 
 
 def test_prune_reaches_the_command_line():
-    a = tr.parse_args(["--init", str(tr.DEFAULT_ONNX), "--prune", "0.5", "--run-dir", "runs/pr"])
+    a = tr.parse_args(["--init", str(tr.SHIPPED_ONNX), "--prune", "0.5", "--run-dir", "runs/pr"])
     assert a.prune == 0.5
-    assert f"--init {tr.DEFAULT_ONNX} --prune 0.5" in tr.command_line(a)
-    assert "--prune" not in tr.command_line(tr.parse_args(["--init", str(tr.DEFAULT_ONNX)]))
+    assert f"--init {tr.SHIPPED_ONNX} --prune 0.5" in tr.command_line(a)
+    assert "--prune" not in tr.command_line(tr.parse_args(["--init", str(tr.SHIPPED_ONNX)]))
 
 
 def test_distill_reaches_the_command_line():
-    a = tr.parse_args(["--init", str(tr.DEFAULT_ONNX), "--prune", "0.5", "--distill", str(tr.DEFAULT_ONNX)])
-    assert a.distill == tr.DEFAULT_ONNX
-    assert f"--prune 0.5 --distill {tr.DEFAULT_ONNX}" in tr.command_line(a)
+    a = tr.parse_args(["--init", str(tr.SHIPPED_ONNX), "--prune", "0.5", "--distill", str(tr.SHIPPED_ONNX)])
+    assert a.distill == tr.SHIPPED_ONNX
+    assert f"--prune 0.5 --distill {tr.SHIPPED_ONNX}" in tr.command_line(a)
 
 
 @pytest.mark.parametrize("argv, flag", [
-    (["--distill", str(tr.DEFAULT_ONNX)], "--distill"),  # no student
-    (["--init", str(tr.DEFAULT_ONNX), "--distill", "no/such/teacher.pt"], "--distill"),
+    (["--distill", str(tr.SHIPPED_ONNX)], "--distill"),  # no student
+    (["--init", str(tr.SHIPPED_ONNX), "--distill", "no/such/teacher.pt"], "--distill"),
 ])
 def test_bad_distill_is_a_usage_error(argv, flag, capsys):
     with pytest.raises(SystemExit) as e:
@@ -72,9 +84,9 @@ def test_bad_distill_is_a_usage_error(argv, flag, capsys):
 
 @pytest.mark.parametrize("argv", [
     ["--prune", "0.5"],  # nothing to prune: pruning starts from trained weights
-    ["--init", str(tr.DEFAULT_ONNX), "--prune", "0"],
-    ["--init", str(tr.DEFAULT_ONNX), "--prune", "1"],
-    ["--init", str(tr.DEFAULT_ONNX), "--prune", "-0.2"],
+    ["--init", str(tr.SHIPPED_ONNX), "--prune", "0"],
+    ["--init", str(tr.SHIPPED_ONNX), "--prune", "1"],
+    ["--init", str(tr.SHIPPED_ONNX), "--prune", "-0.2"],
 ])
 def test_bad_prune_is_a_usage_error(argv, capsys):
     with pytest.raises(SystemExit) as e:

@@ -37,8 +37,7 @@ from tls_assist.training.val_sets import VAL_ORIGINS, build_val_variants
 from tls_assist.types import ALL_CLASSES
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
-DEFAULT_ONNX = MODELS_DIR / "tls_detector.onnx"
-DEFAULT_RECIPE = MODELS_DIR / "recipe.json"
+SHIPPED_ONNX = MODELS_DIR / "tls_detector.onnx"
 
 #: Named recipes. ``train`` is passed to ``YOLO.train``; ``dataset`` overrides :class:`DatasetConfig`.
 PRESETS: dict[str, dict[str, Any]] = {
@@ -409,8 +408,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--run-dir", type=Path, default=Path("runs/tls_cpu"))
     ap.add_argument("--data-root", default=None, help="the data packs (default: $TLS_ASSIST_DATA or shared/data beside the checkout)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=DEFAULT_ONNX, help="where to write the ONNX model")
-    ap.add_argument("--recipe-out", type=Path, default=DEFAULT_RECIPE)
+    ap.add_argument("--out", type=Path, default=None,
+                    help="where to write the ONNX model (default: <run-dir>/tls_detector.onnx; a candidate replaces "
+                         "the shipped model only when copied into tls_assist/models/)")
+    ap.add_argument("--recipe-out", type=Path, default=None, help="where to write recipe.json (default: <run-dir>/)")
     ap.add_argument("--time", type=float, default=None, help="override the preset's training time (hours)")
     ap.add_argument("--epochs", type=int, default=None)
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: the preset's)")
@@ -439,6 +440,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     a = ap.parse_args(list(argv) if argv is not None else None)
     if a.__dict__.get("preset") is None:
         a.preset = "cpu"
+    # a run writes into its own directory: one started without --out must not overwrite the shipped model
+    a.out = a.out if a.out is not None else a.run_dir / "tls_detector.onnx"
+    a.recipe_out = a.recipe_out if a.recipe_out is not None else a.run_dir / "recipe.json"
     if a.init is not None and not a.init.is_file():
         ap.error(f"--init: no such weights file: {a.init}")
     if a.distill is not None and (a.init is None or not a.distill.is_file()):
