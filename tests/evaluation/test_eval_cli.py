@@ -10,14 +10,15 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from dataclasses import fields
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from tls_assist.config import DEFAULT_MODEL
-from tls_assist.evaluation.cli import main
+from tls_assist.config import DEFAULT_MODEL, DetectionConfig
+from tls_assist.evaluation.cli import CONFIG_FLAGS, build_parser, main
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
 MODEL = Path(os.environ.get("TLS_ASSIST_EVAL_TEST_MODEL", DEFAULT_MODEL))
@@ -250,6 +251,15 @@ def test_usage_errors_exit_2(tmp_path, capsys, args, message):
 def test_help_exits_0(capsys):
     assert main(["--help"]) == 0
     assert "--latency-runs" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("key", CONFIG_FLAGS)
+def test_config_flags_are_typed_and_explained_as_the_config_declares_them(key):
+    """A flag setting a detection entry is not a second declaration: its type and help come from the config."""
+    declared = {f.name: f for f in fields(DetectionConfig)}[key]
+    flag = next(a for a in build_parser()._actions if a.dest == key)
+    assert flag.type is type(declared.default)
+    assert flag.help.replace("%%", "%").startswith(declared.metadata["meaning"])
 
 
 @needs_model

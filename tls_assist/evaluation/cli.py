@@ -32,22 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", action="append", metavar="M.onnx",
                    help="ONNX model (repeatable; default: detection.light_model of the config = the shipped model)")
     p.add_argument("--config", metavar="FILE", help="tls-assist YAML config: thresholds, imgsz, nms_iou, threads")
-    p.add_argument("--imgsz", type=int, help="detector input size (default: detection.imgsz of the config)")
-    p.add_argument("--coarse-factor", type=int, metavar="N",
-                   help="coarse pass over the frame shrunk N times more, for objects too large for the first, "
-                        "0 = off (default: detection.coarse_factor of the config)")
-    p.add_argument("--focus-imgsz", type=int, metavar="PX",
-                   help="frames with a longer longest side are seen shrunk to it and their small proposals at full "
-                        "resolution; 0 = off (default: detection.focus_imgsz of the config)")
-    p.add_argument("--panorama-focus-imgsz", type=int, metavar="PX",
-                   help="the same for the latency rows' 720x1280 panorama, seen as the pipeline sees a stitched one; "
-                        "0 = full resolution (default: detection.panorama_focus_imgsz of the config)")
-    p.add_argument("--min-imgsz", type=int, metavar="PX",
-                   help="frames whose longest side is shorter are also seen enlarged to it, for small objects, "
-                        "0 = never (default: detection.min_imgsz of the config)")
-    p.add_argument("--small-light-windows", type=int, metavar="N",
-                   help="frames not enlarged whole and seen at their own scale: up to N windows around small light "
-                        "proposals seen enlarged 2x, 0 = off (default: detection.small_light_windows of the config)")
+    _add_config_flags(p)
     p.add_argument("--conf", type=float, help="one operating confidence for every class (default: the config's "
                                                "light_conf / sign_conf)")
     p.add_argument("--nms-iou", type=float, help="NMS IoU (default: detection.nms_iou of the config)")
@@ -68,11 +53,6 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument(f"--{family}-classifier", metavar="C.onnx|shipped|none",
                        help=f"crop classifier re-labelling detected {family}s (default: detection.{family}_classifier "
                             "of the config; shipped = the shipped one, none = the detector's own classes)")
-    p.add_argument("--rows", type=float, metavar="F",
-                   help="top fraction of each frame the detector sees (default: detection.rows of the config)")
-    p.add_argument("--lamp-look-windows", type=int, metavar="N",
-                   help="second look at uncovered lit lamps: at most N windows per frame, 0 = off (default: "
-                        "detection.lamp_look_windows of the config)")
     p.add_argument("--contact-sheets", metavar="DIR",
                    help="write contact sheets of each model's misses and false alarms (lights, signs) here")
     p.add_argument("--check-targets", action="store_true",
@@ -86,9 +66,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: The flags that set the ``detection`` config entry of their name for this evaluation (checked as the config
-#: checks it; its meaning is the config's).
+#: checks it; their help is the config's meaning).
 CONFIG_FLAGS = ("imgsz", "focus_imgsz", "panorama_focus_imgsz", "coarse_factor", "min_imgsz",
                 "small_light_windows", "rows", "lamp_look_windows")
+
+
+def _add_config_flags(p: argparse.ArgumentParser) -> None:
+    """One flag per :data:`CONFIG_FLAGS` entry, typed and explained as ``config.DetectionConfig`` declares it."""
+    from dataclasses import fields
+
+    from tls_assist.config import DetectionConfig
+
+    declared = {f.name: f for f in fields(DetectionConfig)}
+    for key in CONFIG_FLAGS:
+        kind = type(declared[key].default)
+        p.add_argument(f"--{key.replace('_', '-')}", type=kind, metavar="N" if kind is int else "F",
+                       help=declared[key].metadata["meaning"].replace("%", "%%")  # argparse formats help with %
+                       + f" (default: detection.{key} of the config)")
 
 
 def _with_flags(args: argparse.Namespace, config: Any) -> Any:
