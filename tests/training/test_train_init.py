@@ -100,6 +100,28 @@ def test_bad_dataset_setting_is_a_usage_error(capsys):
     assert e.value.code == 2 and "--dataset-set" in capsys.readouterr().err
 
 
+def test_train_settings_reach_the_trainer_and_the_command_line():
+    a = tr.parse_args(["--init", str(tr.SHIPPED_ONNX), "--train-set", "lr0=0.0002", "--train-set", "box=[1]"])
+    assert a.train_overrides == {"lr0": 0.0002, "box": (1,)}
+    assert "--train-set lr0=0.0002 --train-set box=[1]" in tr.command_line(a)
+    assert tr.finetune_args("cpu", a.train_overrides)["lr0"] == 0.0002  # over train.FINETUNE's
+    assert tr.parse_args([]).train_overrides == {}
+
+
+@pytest.mark.parametrize("setting, said", [
+    ("lr=0.1", "closest to 'lr': lrf, lr0"),  # not an Ultralytics argument: the near names
+    ("seed=3", "sets seed itself"),  # --seed's
+    ("data=x.yaml", "sets data itself"),  # the run's own dataset
+    ("lr0=[", "is not a YAML value"),
+    ("lr0", "expected KEY=VALUE"),
+])
+def test_bad_train_setting_is_a_usage_error(setting, said, capsys):
+    with pytest.raises(SystemExit) as e:
+        tr.parse_args(["--train-set", setting])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "--train-set" in err and said in err
+
+
 def test_parse_init_missing_file_errors(tmp_path):
     with pytest.raises(SystemExit):
         tr.parse_args(["--init", str(tmp_path / "nope.pt")])

@@ -135,19 +135,10 @@ def dataset_config(seed: int, preset: dict | None = None, settings: Sequence[str
     YAML; lists become tuples). An unknown key or unreadable value raises ``ValueError`` naming it."""
     import dataclasses
 
-    import yaml
+    from tls_assist.training.settings import parse_settings
 
     fields = {f.name for f in dataclasses.fields(DatasetConfig)} - {"seed", "data_root"}
-    values = dict(preset or {})
-    for item in settings:
-        key, sep, raw = item.partition("=")
-        if not sep or key not in fields:
-            raise ValueError(f"dataset setting {item!r}: expected KEY=VALUE with KEY one of {sorted(fields)}")
-        try:
-            value = yaml.safe_load(raw)
-        except yaml.YAMLError:
-            raise ValueError(f"dataset setting {item!r}: {raw!r} is not a YAML value") from None
-        values[key] = tuple(value) if isinstance(value, list) else value
+    values = {**(preset or {}), **parse_settings(settings, fields, "dataset")}
     return DatasetConfig(seed=seed, **values, **({"data_root": data_root} if data_root else {}))
 
 

@@ -205,6 +205,35 @@ def _checkpoint_from_export(onnx_path: Path, run_dir: Path, preset: dict, rec: d
     return out
 
 
+#: Ultralytics arguments that this command sets itself (from its own options, or fixed) and --train-set cannot.
+_TRAIN_ARGS_SET_HERE = frozenset({"mode", "task", "model", "cfg", "data", "project", "name", "exist_ok", "resume",
+                                  "seed", "deterministic", "pretrained", "verbose"})
+
+
+def train_overrides(settings: Sequence[str]) -> dict[str, Any]:
+    """``--train-set KEY=VALUE`` items as ``YOLO.train`` args; a key Ultralytics does not know raises
+    ``ValueError`` (Ultralytics would stop with its own error only once the dataset is built)."""
+    if not settings:
+        return {}
+    import importlib.util
+
+    import yaml
+
+    from tls_assist.training.settings import parse_settings
+
+    # Ultralytics' argument list read from its default.yaml: importing the package would write its settings
+    # file before setup_offline() points it at the run directory
+    spec = importlib.util.find_spec("ultralytics")
+    if spec is None or not spec.submodule_search_locations:
+        raise ValueError("needs Ultralytics: pip install -e '.[train]'")
+    defaults = yaml.safe_load((Path(spec.submodule_search_locations[0]) / "cfg" / "default.yaml").read_text())
+    for item in settings:
+        if item.partition("=")[0] in _TRAIN_ARGS_SET_HERE:
+            raise ValueError(f"train setting {item!r}: tls-assist train sets {item.partition('=')[0]} itself "
+                             "(see --seed, --run-dir, --init)")
+    return parse_settings(settings, set(defaults) - _TRAIN_ARGS_SET_HERE, "train")
+
+
 def finetune_args(preset: str, overrides: dict | None = None) -> dict:
     """The ``YOLO.train`` args of a fine-tune stage: preset, then :data:`FINETUNE`, then CLI overrides."""
     args = dict(PRESETS[preset]["train"])
@@ -430,6 +459,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "Ultralytics ONNX export such as the shipped model; e.g. a pruned network from the full one")
     ap.add_argument("--dataset-set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a field of the preset's dataset (DatasetConfig), e.g. downscale_p=0.3; repeatable")
+    ap.add_argument("--train-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override an Ultralytics train argument of the preset (after train.FINETUNE with --init), "
+                         "e.g. lr0=0.0002; repeatable")
     ap.add_argument("--reuse-dataset", type=Path, default=None, metavar="DIR",
                     help="symlink this already built dataset as <run-dir>/dataset instead of building one")
     return ap
@@ -453,6 +485,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         dataset_config(a.seed, PRESETS[a.preset]["dataset"], a.dataset_set)
     except ValueError as e:
         ap.error(f"--dataset-set: {e}")
+    try:
+        a.train_overrides = train_overrides(a.train_set)
+    except ValueError as e:
+        ap.error(f"--train-set: {e}")
     return a
 
 
@@ -466,6 +502,7 @@ def command_line(a: argparse.Namespace) -> str:
     if a.distill is not None:
         parts.append(f"--distill {a.distill}")
     parts.extend(f"--dataset-set {item}" for item in a.dataset_set)
+    parts.extend(f"--train-set {item}" for item in a.train_set)
     if a.reuse_dataset is not None:
         parts.append(f"--reuse-dataset {a.reuse_dataset}")
     parts.append(f"--run-dir {a.run_dir}")
@@ -483,7 +520,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     setup_offline(run_dir)
     if a.reuse_dataset is not None:
         reuse_dataset(a.reuse_dataset, run_dir)
-    overrides = {k: v for k, v in (("time", a.time), ("epochs", a.epochs)) if v is not None}
+    overrides = {**a.train_overrides, **{k: v for k, v in (("time", a.time), ("epochs", a.epochs)) if v is not None}}
     t0 = time.time()
     best = run_dir / "train" / "weights" / "best.pt"
     if not a.skip_train:
