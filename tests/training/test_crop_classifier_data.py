@@ -210,3 +210,16 @@ def test_a_sign_on_its_pole_is_boxed_like_a_head_below_it():
         assert POLE_WIDTHS[0] - 1e-9 <= (x2 - x1) / 30 <= POLE_WIDTHS[1] + 1e-9
         assert POLE_HEIGHTS[0] - 1e-9 <= (y2 - y1) / 30 <= POLE_HEIGHTS[1] + 1e-9
         assert abs(y1 - 185.0) <= 3.0 + 1e-9 and y2 > 215.0  # from the sign's top down its pole
+
+
+@pytest.mark.parametrize("dataset, family, out", [
+    ("runs/lc/dataset", "lights", "runs/lc/light_classifier.onnx"),
+    ("runs/x/dataset", "signs", "runs/x/sign_classifier.onnx"),
+])
+def test_a_classifier_without_out_is_written_beside_its_dataset(dataset, family, out):
+    from tls_assist.config import PACKAGE_DIR
+    from tls_assist.training.crop_classifier import default_out
+
+    written = default_out(Path(dataset), family)
+    assert written == Path(out)
+    assert PACKAGE_DIR / "models" not in written.resolve().parents

@@ -360,7 +360,7 @@ COLOUR_AUGMENT = {"signs": 0.3, "lights": 0.0}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from tls_assist.config import INT8_MODEL, PACKAGE_DIR
+    from tls_assist.config import INT8_MODEL
 
     ap = argparse.ArgumentParser(prog="tls-assist train-classifier", description=__doc__.split("\n\n")[0])
     ap.add_argument("--family", choices=sorted(FAMILIES), default="signs", help="which classifier (default signs)")
@@ -368,7 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--detector", type=Path, default=INT8_MODEL,
                     help="detector whose false alarms become hard negatives (default: the shipped int8 build)")
     ap.add_argument("--out", type=Path, default=None,
-                    help="ONNX file (default: tls_assist/models/<sign|light>_classifier.onnx)")
+                    help="ONNX file (default: <sign|light>_classifier.onnx beside the dataset, in its run directory; "
+                         "a candidate replaces the shipped one only when copied into tls_assist/models/)")
     ap.add_argument("--real-crops", choices=("tl_crops", "none"), default="tl_crops",
                     help="lights only: add the real photos of the tl_crops pack (its train split; its test split "
                          "is reported as val_real)")
@@ -402,8 +403,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--report", type=Path, default=None, help="recipe and held-out accuracy as JSON "
                                                                "(default: <out stem>.json beside the model)")
-    ap.set_defaults(models_dir=PACKAGE_DIR / "models")
     return ap
+
+
+def default_out(dataset: Path, family: str) -> Path:
+    """Where a classifier is written without ``--out``: beside its dataset (``runs/X/dataset`` ->
+    ``runs/X/light_classifier.onnx``), never over the shipped one."""
+    return dataset.parent / f"{family[:-1]}_classifier.onnx"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -411,7 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from tls_assist.detection.onnx_detector import OnnxDetector
 
     classes = FAMILIES[a.family]
-    out = a.out or a.models_dir / f"{a.family[:-1]}_classifier.onnx"
+    out = a.out or default_out(a.dataset, a.family)
     for split in ("train", "val"):
         if not (a.dataset / "images" / split).is_dir():
             raise ModelError(f"{a.dataset} has no images/{split}; pass a dataset written by `tls-assist train`")
