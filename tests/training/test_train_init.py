@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -100,6 +101,11 @@ def test_bad_dataset_setting_is_a_usage_error(capsys):
     assert e.value.code == 2 and "--dataset-set" in capsys.readouterr().err
 
 
+needs_ultralytics = pytest.mark.skipif(importlib.util.find_spec("ultralytics") is None,
+                                       reason="the [train] extra (Ultralytics) is not installed")
+
+
+@needs_ultralytics
 def test_train_settings_reach_the_trainer_and_the_command_line():
     a = tr.parse_args(["--init", str(tr.SHIPPED_ONNX), "--train-set", "lr0=0.0002", "--train-set", "box=[1]"])
     assert a.train_overrides == {"lr0": 0.0002, "box": (1,)}
@@ -109,11 +115,11 @@ def test_train_settings_reach_the_trainer_and_the_command_line():
 
 
 @pytest.mark.parametrize("setting, said", [
-    ("lr=0.1", "closest to 'lr': lrf, lr0"),  # not an Ultralytics argument: the near names
+    pytest.param("lr=0.1", "closest to 'lr': lrf, lr0", marks=needs_ultralytics),  # not an Ultralytics argument
     ("seed=3", "sets seed itself"),  # --seed's
     ("data=x.yaml", "sets data itself"),  # the run's own dataset
-    ("lr0=[", "is not a YAML value"),
-    ("lr0", "expected KEY=VALUE"),
+    pytest.param("lr0=[", "is not a YAML value", marks=needs_ultralytics),
+    pytest.param("lr0", "expected KEY=VALUE", marks=needs_ultralytics),
 ])
 def test_bad_train_setting_is_a_usage_error(setting, said, capsys):
     with pytest.raises(SystemExit) as e:

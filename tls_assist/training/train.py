@@ -221,16 +221,16 @@ def train_overrides(settings: Sequence[str]) -> dict[str, Any]:
 
     from tls_assist.training.settings import parse_settings
 
+    for item in settings:
+        if item.partition("=")[0] in _TRAIN_ARGS_SET_HERE:
+            raise ValueError(f"train setting {item!r}: tls-assist train sets {item.partition('=')[0]} itself "
+                             "(see --seed, --run-dir, --init)")
     # Ultralytics' argument list read from its default.yaml: importing the package would write its settings
     # file before setup_offline() points it at the run directory
     spec = importlib.util.find_spec("ultralytics")
     if spec is None or not spec.submodule_search_locations:
         raise ValueError("needs Ultralytics: pip install -e '.[train]'")
     defaults = yaml.safe_load((Path(spec.submodule_search_locations[0]) / "cfg" / "default.yaml").read_text())
-    for item in settings:
-        if item.partition("=")[0] in _TRAIN_ARGS_SET_HERE:
-            raise ValueError(f"train setting {item!r}: tls-assist train sets {item.partition('=')[0]} itself "
-                             "(see --seed, --run-dir, --init)")
     return parse_settings(settings, set(defaults) - _TRAIN_ARGS_SET_HERE, "train")
 
 
