@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from tls_assist.config import DEFAULT_MODEL
 from tls_assist.training import train as tr
 
 
@@ -48,34 +49,34 @@ def test_parse_init_and_command_line(tmp_path):
 ])
 def test_a_run_writes_into_its_own_directory(argv, out, recipe):
     """Without --out a run never overwrites the shipped model: a candidate is copied there by hand."""
-    a = tr.parse_args([str(tr.SHIPPED_ONNX) if v == "SHIPPED" else v for v in argv])
+    a = tr.parse_args([str(DEFAULT_MODEL) if v == "SHIPPED" else v for v in argv])
     assert (a.out, a.recipe_out) == (Path(out), Path(recipe))
-    assert tr.MODELS_DIR not in a.out.resolve().parents
+    assert DEFAULT_MODEL.parent not in a.out.resolve().parents
 
 
 def test_dataset_settings_reach_the_command_line():
-    a = tr.parse_args(["--init", str(tr.SHIPPED_ONNX), "--dataset-set", "downscale_p=0.3",
+    a = tr.parse_args(["--init", str(DEFAULT_MODEL), "--dataset-set", "downscale_p=0.3",
                        "--dataset-set", "rare_state_centre=true", "--run-dir", "runs/ms"])
     assert a.dataset_set == ["downscale_p=0.3", "rare_state_centre=true"]
     assert "--dataset-set downscale_p=0.3 --dataset-set rare_state_centre=true" in tr.command_line(a)
 
 
 def test_prune_reaches_the_command_line():
-    a = tr.parse_args(["--init", str(tr.SHIPPED_ONNX), "--prune", "0.5", "--run-dir", "runs/pr"])
+    a = tr.parse_args(["--init", str(DEFAULT_MODEL), "--prune", "0.5", "--run-dir", "runs/pr"])
     assert a.prune == 0.5
-    assert f"--init {tr.SHIPPED_ONNX} --prune 0.5" in tr.command_line(a)
-    assert "--prune" not in tr.command_line(tr.parse_args(["--init", str(tr.SHIPPED_ONNX)]))
+    assert f"--init {DEFAULT_MODEL} --prune 0.5" in tr.command_line(a)
+    assert "--prune" not in tr.command_line(tr.parse_args(["--init", str(DEFAULT_MODEL)]))
 
 
 def test_distill_reaches_the_command_line():
-    a = tr.parse_args(["--init", str(tr.SHIPPED_ONNX), "--prune", "0.5", "--distill", str(tr.SHIPPED_ONNX)])
-    assert a.distill == tr.SHIPPED_ONNX
-    assert f"--prune 0.5 --distill {tr.SHIPPED_ONNX}" in tr.command_line(a)
+    a = tr.parse_args(["--init", str(DEFAULT_MODEL), "--prune", "0.5", "--distill", str(DEFAULT_MODEL)])
+    assert a.distill == DEFAULT_MODEL
+    assert f"--prune 0.5 --distill {DEFAULT_MODEL}" in tr.command_line(a)
 
 
 @pytest.mark.parametrize("argv, flag", [
-    (["--distill", str(tr.SHIPPED_ONNX)], "--distill"),  # no student
-    (["--init", str(tr.SHIPPED_ONNX), "--distill", "no/such/teacher.pt"], "--distill"),
+    (["--distill", str(DEFAULT_MODEL)], "--distill"),  # no student
+    (["--init", str(DEFAULT_MODEL), "--distill", "no/such/teacher.pt"], "--distill"),
 ])
 def test_bad_distill_is_a_usage_error(argv, flag, capsys):
     with pytest.raises(SystemExit) as e:
@@ -85,9 +86,9 @@ def test_bad_distill_is_a_usage_error(argv, flag, capsys):
 
 @pytest.mark.parametrize("argv", [
     ["--prune", "0.5"],  # nothing to prune: pruning starts from trained weights
-    ["--init", str(tr.SHIPPED_ONNX), "--prune", "0"],
-    ["--init", str(tr.SHIPPED_ONNX), "--prune", "1"],
-    ["--init", str(tr.SHIPPED_ONNX), "--prune", "-0.2"],
+    ["--init", str(DEFAULT_MODEL), "--prune", "0"],
+    ["--init", str(DEFAULT_MODEL), "--prune", "1"],
+    ["--init", str(DEFAULT_MODEL), "--prune", "-0.2"],
 ])
 def test_bad_prune_is_a_usage_error(argv, capsys):
     with pytest.raises(SystemExit) as e:
@@ -107,7 +108,7 @@ needs_ultralytics = pytest.mark.skipif(importlib.util.find_spec("ultralytics") i
 
 @needs_ultralytics
 def test_train_settings_reach_the_trainer_and_the_command_line():
-    a = tr.parse_args(["--init", str(tr.SHIPPED_ONNX), "--train-set", "lr0=0.0002", "--train-set", "box=[1]"])
+    a = tr.parse_args(["--init", str(DEFAULT_MODEL), "--train-set", "lr0=0.0002", "--train-set", "box=[1]"])
     assert a.train_overrides == {"lr0": 0.0002, "box": (1,)}
     assert "--train-set lr0=0.0002 --train-set box=[1]" in tr.command_line(a)
     assert tr.finetune_args("cpu", a.train_overrides)["lr0"] == 0.0002  # over train.FINETUNE's

@@ -36,9 +36,6 @@ from tls_assist.training.dataset import build_dataset, dataset_config
 from tls_assist.training.val_sets import VAL_ORIGINS, build_val_variants
 from tls_assist.types import ALL_CLASSES
 
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
-SHIPPED_ONNX = MODELS_DIR / "tls_detector.onnx"
-
 #: Named recipes. ``train`` is passed to ``YOLO.train``; ``dataset`` overrides :class:`DatasetConfig`.
 PRESETS: dict[str, dict[str, Any]] = {
     "cpu": {
@@ -222,9 +219,10 @@ def train_overrides(settings: Sequence[str]) -> dict[str, Any]:
     from tls_assist.training.settings import parse_settings
 
     for item in settings:
-        if item.partition("=")[0] in _TRAIN_ARGS_SET_HERE:
-            raise ValueError(f"train setting {item!r}: tls-assist train sets {item.partition('=')[0]} itself "
-                             "(see --seed, --run-dir, --init)")
+        key = item.partition("=")[0]
+        if key in _TRAIN_ARGS_SET_HERE:
+            raise ValueError(f"train setting {item!r}: tls-assist train sets {key} itself (see --seed, --run-dir, "
+                             "--init)")
     # Ultralytics' argument list read from its default.yaml: importing the package would write its settings
     # file before setup_offline() points it at the run directory
     spec = importlib.util.find_spec("ultralytics")
