@@ -117,6 +117,52 @@ def test_paste_mostly_outside_frame_is_rejected():
     assert compose.paste(frame, square_source(), (-20, 150), 40, np.random.default_rng(0), pole=False) is None
 
 
+def white_disc(size: int = 40) -> np.ndarray:
+    patch = np.zeros((size, size, 4), np.uint8)
+    yy, xx = np.mgrid[:size, :size]
+    disc = (yy - size / 2) ** 2 + (xx - size / 2) ** 2 < (size / 2 - 1) ** 2
+    patch[disc] = (235, 235, 235, 255)
+    return patch
+
+
+@pytest.mark.parametrize("scene, ratio, white", [
+    (60, 1.5, 90),    # a dim CARLA street: the icon's white comes down to 1.5x the scene
+    (60, 3.0, 180),
+    (100, 2.0, 200),
+    (150, 2.0, 235),  # a bright scene would need a brighter white: never brightened
+])
+def test_expose_to_scene_sets_the_white_to_the_scene_s_light(scene, ratio, white):
+    frame = np.full((380, 640, 3), scene, np.uint8)
+    patch = white_disc()
+    out = compose.expose_to_scene(patch, frame, (320, 150), ratio)
+    opaque = patch[..., 3] > 127
+    assert np.percentile(compose.luminance(out)[opaque], 90) == pytest.approx(white, abs=1.5)
+    np.testing.assert_array_equal(out[..., 3], patch[..., 3])  # the shape stays: only its light changes
+
+
+def test_exposed_paste_keeps_the_box_and_marks_the_label():
+    frame = np.full((380, 640, 3), 60, np.uint8)
+    source = compose.PasteSource("speed_30", white_disc(64), (0, 0, 64, 64), "icon")
+    kwargs = dict(occlude_p=0.0, pole=False)
+    plain = compose.paste(frame.copy(), source, (320, 150), 30, np.random.default_rng(3), **kwargs)
+    dim_frame = frame.copy()
+    dim = compose.paste(dim_frame, source, (320, 150), 30, np.random.default_rng(3), exposure=1.5, **kwargs)
+    assert dim.box == plain.box and dim.exposed and not plain.exposed
+    x1, y1, x2, y2 = map(int, dim.box)
+    assert compose.luminance(dim_frame[y1:y2, x1:x2]).max() < 110
+
+
+def test_compose_frame_exposes_only_own_light_sources_and_keeps_its_draws():
+    frame = np.full((380, 640, 3), 60, np.uint8)
+    srcs = [square_source("stop", origin="icon"), square_source("yield", origin="tl_real")]
+    plain, placed = compose.compose_frame(frame, srcs, np.random.default_rng(4), 6)
+    dim, exposed = compose.compose_frame(frame, srcs, np.random.default_rng(4), 6, exposure_p=1.0,
+                                         exposure_rng=np.random.default_rng(9))
+    assert [(p.cls, p.box) for p in placed] == [(p.cls, p.box) for p in exposed]
+    assert {p.origin for p in exposed if p.exposed} == {"icon"}
+    assert all(p.exposed for p in exposed if p.origin == "icon") and not np.array_equal(plain, dim)
+
+
 def test_compose_frame_is_deterministic_and_avoids_objects():
     frame = np.full((380, 640, 3), 100, np.uint8)
     srcs = [square_source(c) for c in ("stop", "yield", "speed_30")]

@@ -165,8 +165,9 @@ def test_real_lights_join_the_training_tiles_only_when_asked(tmp_path):
 @needs_data
 @pytest.mark.parametrize("field, value, origin", [("distractors_per_frame", (3,), "distractor"),
                                                   ("windows_per_frame", (3,), "window"),
-                                                  ("low_res_p", 1.0, "low_res")])
-def test_look_alikes_and_low_res_change_pixels_never_labels(tmp_path, field, value, origin):
+                                                  ("low_res_p", 1.0, "low_res"),
+                                                  ("sign_exposure_p", 1.0, "exposed_to_scene")])
+def test_pixel_only_options_change_pixels_never_labels(tmp_path, field, value, origin):
     without, with_fakes = _build_without_and_with(tmp_path, **{field: value})
     assert origin not in without["sign_origins"]["train"]
     assert with_fakes["sign_origins"]["train"][origin] >= 12
@@ -196,6 +197,8 @@ def test_low_res_keeps_the_tile_size_and_spreads_a_thin_head(factor, blurred):
     (["downscale_p=0.3", "variants_per_frame=3"], {"downscale_p": 0.3, "variants_per_frame": 3}),
     (["upscale_range=[1.2, 1.8]", "rare_state_centre=true"], {"upscale_range": (1.2, 1.8), "rare_state_centre": True}),
     (["low_res_p=0.25", "low_res_range=[0.5, 0.7]"], {"low_res_p": 0.25, "low_res_range": (0.5, 0.7)}),
+    (["sign_exposure_p=0.5", "sign_exposure_ratio=[1.2, 2.0]"],
+     {"sign_exposure_p": 0.5, "sign_exposure_ratio": (1.2, 2.0)}),
 ])
 def test_dataset_config_from_settings(settings, expected):
     cfg = ds.dataset_config(3, {"tile": 320}, settings, data_root="/data")

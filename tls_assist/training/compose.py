@@ -40,6 +40,9 @@ MIN_H = 8
 MAX_H = 80
 #: A CARLA sign (origin ``carla``, :mod:`carla_signs`) is pasted at most this many times its own height.
 CARLA_MAX_ZOOM = 2.0
+#: Origins whose patches carry their own light (a flat render, a photo), not the frame's: the ones that
+#: :func:`expose_to_scene` may darken.
+OWN_LIGHT_ORIGINS = ("icon", "gtsrb")
 
 
 @dataclass(frozen=True)
@@ -150,6 +153,7 @@ class Placed:
     cls: str
     box: tuple[float, float, float, float]  # x1 y1 x2 y2 in frame pixels
     origin: str
+    exposed: bool = False  # darkened to the scene's light (:func:`expose_to_scene`)
 
 
 def sample_height(rng: np.random.Generator, lo: int = MIN_H, hi: int = MAX_H) -> float:
@@ -231,12 +235,40 @@ def _jitter_patch(src: PasteSource, target_h: float, rng: np.random.Generator) -
     return np.dstack([bgr, warped[..., 3]]), roi_pts
 
 
+def luminance(bgr: np.ndarray) -> np.ndarray:
+    return bgr[..., :3].astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
+
+
+def expose_to_scene(patch: np.ndarray, frame_bgr: np.ndarray, center: tuple[float, float], ratio: float
+                    ) -> np.ndarray:
+    """``patch`` (BGRA) darkened so that its brightest tenth (a sign's white) is ``ratio`` times the median
+    luminance of the frame around ``center`` (three patch sizes wide), as a sign rendered in the scene's light
+    is; never brightened. Why: CARLA 0.9.5 renders its signs in the frame's dim light (the training towns' own
+    signs: white at 1.1-2.9x the scene around them), while an icon pasted as it is shows white at 3.8x."""
+    h, w = patch.shape[:2]
+    H, W = frame_bgr.shape[:2]
+    x, y = int(round(center[0])), int(round(center[1]))
+    around = frame_bgr[max(0, y - 3 * h // 2):min(H, y + 3 * h // 2), max(0, x - 3 * w // 2):min(W, x + 3 * w // 2)]
+    opaque = patch[..., 3] > 127
+    if around.size == 0 or not opaque.any():
+        return patch
+    white = float(np.percentile(luminance(patch)[opaque], 90))
+    gain = min(1.0, ratio * float(np.median(luminance(around))) / max(white, 1.0))
+    out = patch.copy()
+    out[..., :3] = np.clip(patch[..., :3].astype(np.float32) * gain, 0, 255).astype(np.uint8)
+    return out
+
+
 def paste(frame_bgr: np.ndarray, src: PasteSource, center: tuple[float, float], target_h: float,
-          rng: np.random.Generator, occlude_p: float = 0.12, pole: bool = True) -> Placed | None:
-    """Paste ``src`` into ``frame_bgr`` (in place) centred at ``center`` with sign height ``target_h``.
+          rng: np.random.Generator, occlude_p: float = 0.12, pole: bool = True,
+          exposure: float | None = None) -> Placed | None:
+    """Paste ``src`` into ``frame_bgr`` (in place) centred at ``center`` with sign height ``target_h``;
+    ``exposure``: a ratio for :func:`expose_to_scene` (``None``: the patch's own light).
     Returns the label (sign box clipped to the frame) or ``None`` if too little of it is visible."""
     H, W = frame_bgr.shape[:2]
     patch, roi_pts = _jitter_patch(src, target_h, rng)
+    if exposure is not None:
+        patch = expose_to_scene(patch, frame_bgr, center, exposure)
     ph, pw = patch.shape[:2]
     rc = roi_pts.mean(axis=0)
     ox = int(round(center[0] - rc[0]))
@@ -278,7 +310,7 @@ def paste(frame_bgr: np.ndarray, src: PasteSource, center: tuple[float, float], 
     full = (bx2 - bx1) * (by2 - by1)
     if cx2 <= cx1 or cy2 <= cy1 or (cx2 - cx1) * (cy2 - cy1) < 0.6 * full:
         return None
-    return Placed(src.cls, (float(cx1), float(cy1), float(cx2), float(cy2)), src.origin)
+    return Placed(src.cls, (float(cx1), float(cy1), float(cx2), float(cy2)), src.origin, exposure is not None)
 
 
 def overlaps(box: Sequence[float], others: Sequence[Sequence[float]], margin: float = 2.0) -> bool:
@@ -290,11 +322,15 @@ def overlaps(box: Sequence[float], others: Sequence[Sequence[float]], margin: fl
 
 def compose_frame(frame_bgr: np.ndarray, sources: Sequence[PasteSource], rng: np.random.Generator, n_signs: int,
                   avoid: Sequence[Sequence[float]] = (), icon_p: float = 0.4, lights: bool = False,
-                  carla_p: float = 0.0) -> tuple[np.ndarray, list[Placed]]:
+                  carla_p: float = 0.0, exposure_p: float = 0.0,
+                  exposure_rng: np.random.Generator | None = None,
+                  exposure_ratio: tuple[float, float] = (1.1, 3.0)) -> tuple[np.ndarray, list[Placed]]:
     """Paste ``n_signs`` signs (``lights``: traffic-light heads) into a copy of the frame, avoiding the ``avoid``
     boxes (existing objects). ``icon_p`` is the share of icon sources where both kinds exist for a class;
     ``carla_p`` the share of CARLA's own signs (origin ``carla``) where a class has them (0: never, and the
-    draws stay those of a build without them)."""
+    draws stay those of a build without them). ``exposure_p``: the share of icons and GTSRB crops darkened to
+    the scene's light (:func:`expose_to_scene`, a ratio drawn from ``exposure_ratio``), drawn from
+    ``exposure_rng`` so that ``rng``'s draws stay those of a build without it."""
     out = frame_bgr.copy()
     H, W = out.shape[:2]
     by_cls: dict[str, dict[str, list[PasteSource]]] = {}
@@ -327,7 +363,10 @@ def compose_frame(frame_bgr: np.ndarray, sources: Sequence[PasteSource], rng: np
             est = (cx - est_w / 2 - 2, cy - h / 2 - 2, cx + est_w / 2 + 2, cy + h / 2 + 2 + 2 * h)
             if overlaps(est, taken):
                 continue
-            p = paste(out, src, (cx, cy), h, rng)
+            exposure = None
+            if exposure_p and src.origin in OWN_LIGHT_ORIGINS and exposure_rng.random() < exposure_p:
+                exposure = float(exposure_rng.uniform(*exposure_ratio))
+            p = paste(out, src, (cx, cy), h, rng, exposure=exposure)
             if p is not None:
                 placed.append(p)
                 taken.append(est)

@@ -62,6 +62,7 @@ WINDOW_SEED_OFFSET = 4000
 RELIGHT_SEED_OFFSET = 5000
 PANORAMA_SEED_OFFSET = 6000
 LOW_RES_SEED_OFFSET = 7000
+EXPOSURE_SEED_OFFSET = 8000
 
 
 DEVELOPER_DATA = Path("/work/shared/data")  # where the developer machines keep the data packs
@@ -120,6 +121,13 @@ class DatasetConfig:
     # head then shows as a blur a pixel or two wider than its box; 0 keeps the draws of a build without it
     low_res_p: float = 0.0
     low_res_range: tuple = (0.4, 0.75)
+    # share of the icons and GTSRB crops pasted into training composites darkened to the frame's light
+    # (``compose.expose_to_scene``): their white at a ratio from ``sign_exposure_ratio`` times the median
+    # luminance around them, as CARLA renders its own signs (the training towns' nine: 1.1-2.9x, median 1.5x;
+    # icons as pasted: 3.8x);
+    # 0 keeps the draws of a build without it
+    sign_exposure_p: float = 0.0
+    sign_exposure_ratio: tuple = (1.1, 3.0)
     gtsrb_val_fraction: float = 0.2
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
@@ -318,6 +326,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
     relight_rng = np.random.default_rng(cfg.seed + RELIGHT_SEED_OFFSET)
     panorama_rng = np.random.default_rng(cfg.seed + PANORAMA_SEED_OFFSET)
     low_res_rng = np.random.default_rng(cfg.seed + LOW_RES_SEED_OFFSET)
+    exposure_rng = np.random.default_rng(cfg.seed + EXPOSURE_SEED_OFFSET)
 
     stems = list_carla(root)
     if limit_frames:
@@ -380,7 +389,9 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
                     1 for (a, _), (b, _) in zip(fr.boxes, frame_boxes) if a != b)
             n = int(rng.choice(cfg.signs_per_frame))
             img, placed = compose.compose_frame(frame_image, sources["train"], rng, n, avoid,
-                                                carla_p=cfg.carla_sign_paste_p)
+                                                carla_p=cfg.carla_sign_paste_p, exposure_p=cfg.sign_exposure_p,
+                                                exposure_rng=exposure_rng,
+                                                exposure_ratio=tuple(cfg.sign_exposure_ratio))
             if real_lights:
                 n_lights = int(light_rng.choice(cfg.real_lights_per_frame))
                 img, heads = compose.compose_frame(img, real_lights, light_rng, n_lights,
@@ -398,6 +409,8 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
                 origin_counts["train"]["window"] += len(windows)
             for p in placed:
                 origin_counts["train"][p.origin] += 1
+                if p.exposed:
+                    origin_counts["train"]["exposed_to_scene"] += 1
             seen_as_panorama = bool(cfg.panorama_p) and panorama_rng.random() < cfg.panorama_p
             if seen_as_panorama:
                 img, carried, kept = panorama.as_panorama(img, [b for _, b in boxes])
