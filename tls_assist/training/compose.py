@@ -43,6 +43,9 @@ CARLA_MAX_ZOOM = 2.0
 #: Origins whose patches carry their own light (a flat render, a photo), not the frame's: the ones that
 #: :func:`expose_to_scene` may darken.
 OWN_LIGHT_ORIGINS = ("icon", "gtsrb")
+#: The range of a darkened sign's white over the scene around it (:func:`expose_to_scene`): the nine typed
+#: CARLA signs of the training towns span 1.1-2.9x (median 1.5x).
+SCENE_EXPOSURE_RATIO = (1.1, 3.0)
 
 
 @dataclass(frozen=True)
@@ -324,15 +327,16 @@ def compose_frame(frame_bgr: np.ndarray, sources: Sequence[PasteSource], rng: np
                   avoid: Sequence[Sequence[float]] = (), icon_p: float = 0.4, lights: bool = False,
                   carla_p: float = 0.0, exposure_p: float = 0.0,
                   exposure_rng: np.random.Generator | None = None,
-                  exposure_ratio: tuple[float, float] = (1.1, 3.0)) -> tuple[np.ndarray, list[Placed]]:
+                  exposure_ratio: tuple[float, float] = SCENE_EXPOSURE_RATIO) -> tuple[np.ndarray, list[Placed]]:
     """Paste ``n_signs`` signs (``lights``: traffic-light heads) into a copy of the frame, avoiding the ``avoid``
     boxes (existing objects). ``icon_p`` is the share of icon sources where both kinds exist for a class;
     ``carla_p`` the share of CARLA's own signs (origin ``carla``) where a class has them (0: never, and the
     draws stay those of a build without them). ``exposure_p``: the share of icons and GTSRB crops darkened to
     the scene's light (:func:`expose_to_scene`, a ratio drawn from ``exposure_ratio``), drawn from
-    ``exposure_rng`` so that ``rng``'s draws stay those of a build without it."""
+    ``exposure_rng`` (default ``rng``) so that ``rng``'s draws stay those of a build without it."""
     out = frame_bgr.copy()
     H, W = out.shape[:2]
+    exposure_rng = rng if exposure_rng is None else exposure_rng
     by_cls: dict[str, dict[str, list[PasteSource]]] = {}
     for s in sources:
         by_cls.setdefault(s.cls, {}).setdefault(s.origin, []).append(s)

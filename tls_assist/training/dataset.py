@@ -127,7 +127,7 @@ class DatasetConfig:
     # icons as pasted: 3.8x);
     # 0 keeps the draws of a build without it
     sign_exposure_p: float = 0.0
-    sign_exposure_ratio: tuple = (1.1, 3.0)
+    sign_exposure_ratio: tuple = compose.SCENE_EXPOSURE_RATIO
     gtsrb_val_fraction: float = 0.2
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
