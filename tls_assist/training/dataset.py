@@ -123,9 +123,8 @@ class DatasetConfig:
     low_res_range: tuple = (0.4, 0.75)
     # share of the icons and GTSRB crops pasted into training composites darkened to the frame's light
     # (``compose.expose_to_scene``): their white at a ratio from ``sign_exposure_ratio`` times the median
-    # luminance around them, as CARLA renders its own signs (the training towns' nine: 1.1-2.9x, median 1.5x;
-    # icons as pasted: 3.8x);
-    # 0 keeps the draws of a build without it
+    # luminance around them, as CARLA renders its own signs (icons pasted as they are: 3.8x); 0 keeps the draws
+    # of a build without it
     sign_exposure_p: float = 0.0
     sign_exposure_ratio: tuple = compose.SCENE_EXPOSURE_RATIO
     gtsrb_val_fraction: float = 0.2
