@@ -239,6 +239,7 @@ def _jitter_patch(src: PasteSource, target_h: float, rng: np.random.Generator) -
 
 
 def luminance(bgr: np.ndarray) -> np.ndarray:
+    """Per-pixel luminance (Rec. 601, as OpenCV's grey) of a BGR or BGRA array, float32."""
     return bgr[..., :3].astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
 
 
@@ -258,7 +259,7 @@ def expose_to_scene(patch: np.ndarray, frame_bgr: np.ndarray, center: tuple[floa
     white = float(np.percentile(luminance(patch)[opaque], 90))
     gain = min(1.0, ratio * float(np.median(luminance(around))) / max(white, 1.0))
     out = patch.copy()
-    out[..., :3] = np.clip(patch[..., :3].astype(np.float32) * gain, 0, 255).astype(np.uint8)
+    out[..., :3] = (patch[..., :3].astype(np.float32) * gain).astype(np.uint8)  # gain <= 1: nothing to clip
     return out
 
 

@@ -390,7 +390,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
             img, placed = compose.compose_frame(frame_image, sources["train"], rng, n, avoid,
                                                 carla_p=cfg.carla_sign_paste_p, exposure_p=cfg.sign_exposure_p,
                                                 exposure_rng=exposure_rng,
-                                                exposure_ratio=tuple(cfg.sign_exposure_ratio))
+                                                exposure_ratio=cfg.sign_exposure_ratio)
             if real_lights:
                 n_lights = int(light_rng.choice(cfg.real_lights_per_frame))
                 img, heads = compose.compose_frame(img, real_lights, light_rng, n_lights,
