@@ -160,7 +160,7 @@ class DetectionConfig:
         "camera's focal length (503 px for LMDrive's rig), so its lights and signs appear about 1.6x as large as "
         "in the 640x380 CARLA frames the detector was trained on, and seen at half size they come back near that "
         "scale (on the held-out town as the rig's panorama: the detection stage 2.2-2.7x faster on a 2-core CPU, two of "
-        "107 lights and a little light precision lost, six sign false alarms fewer; detection/README.md); "
+        "107 lights and a little light precision lost, six sign false alarms fewer; tls_assist/detection/README.md); "
         "0 = the panorama at full resolution"
     )
     nms_iou: float = param(0.5, "IoU above which two boxes of one class are the same object")

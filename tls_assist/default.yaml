@@ -76,7 +76,7 @@ detection:
   small_light_windows: 8
   # frames whose longest side is longer are first seen shrunk to it, and only their small proposals (under 100 px tall) at full resolution, in up to 8 windows of 160 px (coarse-to-fine, as AutoFocus): the detection stage on a 720x1280 panorama about 2x faster at 640 on a 2-core CPU (1.4-2.8x in six runs), at some cost in light precision and in lights of 10-15 px (tls_assist/detection/README.md); 0 = every frame at full resolution
   focus_imgsz: 0
-  # the same for the stitched panorama (in place of detection.focus_imgsz): the panorama keeps the front camera's focal length (503 px for LMDrive's rig), so its lights and signs appear about 1.6x as large as in the 640x380 CARLA frames the detector was trained on, and seen at half size they come back near that scale (on the held-out town as the rig's panorama: the detection stage 2.2-2.7x faster on a 2-core CPU, two of 107 lights and a little light precision lost, six sign false alarms fewer; detection/README.md); 0 = the panorama at full resolution
+  # the same for the stitched panorama (in place of detection.focus_imgsz): the panorama keeps the front camera's focal length (503 px for LMDrive's rig), so its lights and signs appear about 1.6x as large as in the 640x380 CARLA frames the detector was trained on, and seen at half size they come back near that scale (on the held-out town as the rig's panorama: the detection stage 2.2-2.7x faster on a 2-core CPU, two of 107 lights and a little light precision lost, six sign false alarms fewer; tls_assist/detection/README.md); 0 = the panorama at full resolution
   panorama_focus_imgsz: 640
   # IoU above which two boxes of one class are the same object
   nms_iou: 0.5
