@@ -12,7 +12,7 @@ import pytest
 from factories import WindowSession
 from tls_assist.config import DEFAULT_MODEL
 from tls_assist.detection import FocusDetector, OnnxDetector
-from tls_assist.detection.focus import REPLACED_PX, SMALL_PX, STRIDE, WINDOW, WINDOW_FLOOR
+from tls_assist.detection.focus import SMALL_PX, STRIDE, WINDOW, WINDOW_FLOOR
 from tls_assist.training.dataset import default_data_root
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES, Detection, iou
 
@@ -39,7 +39,8 @@ def half(cls, conf, box):
 SMALL_RED = (400.0, 100.0, 410.0, 125.0)  # 25 px tall in the frame: a window's job
 NEAR_RED = (430.0, 110.0, 440.0, 135.0)  # inside the same window
 FAR_RED = (1000.0, 300.0, 1010.0, 325.0)
-TALL_RED = (700.0, 40.0, 730.0, 40.0 + REPLACED_PX + 10)  # windowed, but its shrunk box competes
+TALL_RED = (700.0, 40.0, 730.0, 40.0 + SMALL_PX - 10)  # small enough to open a window of its own
+OVER_RED = (405.0, 40.0, 425.0, 40.0 + SMALL_PX + 10)  # too tall for one, but inside SMALL_RED's window
 HUGE_STOP = (100.0, 50.0, 100.0 + SMALL_PX + 50, 50.0 + SMALL_PX + 50)  # left to the shrunk pass
 
 
@@ -81,8 +82,9 @@ WINDOW_RED = Detection("red", 0.8, (401.0, 101.0, 410.0, 124.0))
     # a small shrunk box inside a window is replaced by what the window saw there
     ([half("red", 0.5, SMALL_RED)], [WINDOW_RED], [("red", 0.8)]),
     ([half("red", 0.5, SMALL_RED)], [], []),  # ... even when the window saw nothing
-    # a taller one competes with the window's box (the crop classifiers' NMS settles them)
-    ([half("red", 0.5, TALL_RED)], [Detection("red", 0.7, (701.0, 41.0, 729.0, 99.0))], [("red", 0.7), ("red", 0.5)]),
+    ([half("red", 0.5, TALL_RED)], [Detection("red", 0.7, (701.0, 41.0, 729.0, 129.0))], [("red", 0.7)]),
+    # one too tall to open a window competes with the window's boxes (the crop classifiers' NMS settles them)
+    ([half("red", 0.5, SMALL_RED), half("red", 0.6, OVER_RED)], [WINDOW_RED], [("red", 0.8), ("red", 0.6)]),
     ([half("stop", 0.9, HUGE_STOP)], [], [("stop", 0.9)]),  # no window: the shrunk box stands
     # a proposal under the detector's own floor opens a window but is not reported itself
     ([half("red", 0.03, SMALL_RED)], [WINDOW_RED], [("red", 0.8)]),

@@ -9,8 +9,8 @@ likely to hold small objects), a frame whose longest side is over ``max_side`` i
 lights and signs that are not small are found as in any frame of the training size; each proposal of the shrunk
 pass that is small in the frame (under ``SMALL_PX`` tall) and at least ``WINDOW_FLOOR`` sure marks a window of
 ``WINDOW`` frame pixels that runs at full resolution, as the full frame would have been seen there. A window's
-detections replace the shrunk pass's small boxes inside it (under ``REPLACED_PX``); taller ones compete with
-them in the crop classifiers' NMS. Lit lamps that the shrunk pass did not propose at all are
+detections replace the shrunk pass's boxes inside it that are small enough to open a window themselves;
+taller ones compete with them in the crop classifiers' NMS. Lit lamps that the shrunk pass did not propose at all are
 the second look's (:mod:`lamp_look`), which looks at full resolution anyway.
 """
 
@@ -32,11 +32,10 @@ STRIDE = 32
 #: Proposals at least this tall (frame pixels) get no window: at half size they are >= 50 px in the shrunk
 #: pass's input, and a window of WINDOW px would hold them with little around. Windows for proposals under 50 px
 #: only lost medium heads that the shrunk pass boxes loosely (IoU 0.44 on the held-out frames side by side).
+#: Shrunk-pass boxes under this tall inside a window are replaced by the window's detections: the window sees
+#: them at full resolution (until the sixteenth session only those under 50 px; replacing up to 100 px:
+#: tls_assist/detection/README.md, "Coarse-to-fine").
 SMALL_PX = 100.0
-#: Shrunk-pass boxes under this tall (frame pixels) inside a window are replaced by the window's detections;
-#: taller ones stay beside them (at half size >= 25 px, the sizes the detector finds 0.98 of the time on the
-#: held-out town at full size; a 76 px sign the shrunk pass had right was misread in its window).
-REPLACED_PX = 50.0
 #: A shrunk-pass box this far inside a window's edges (frame pixels) was seen whole by the window.
 INSIDE_MARGIN = 2.0
 #: Shrunk-pass proposals at least this sure mark a window (whatever the detector's own floor): at half size
@@ -151,7 +150,7 @@ class FocusDetector:
         corners = self.windows(image, proposed)
         found = [d for d in proposed if d.conf >= self._own_floors[d.cls]]  # what the detector itself reports
         kept = [d for d in found
-                if d.box[3] - d.box[1] >= REPLACED_PX or not any(_inside(d.box, c, WINDOW) for c in corners)]
+                if d.box[3] - d.box[1] >= SMALL_PX or not any(_inside(d.box, c, WINDOW) for c in corners)]
         seen: list[Detection] = []
         for d in sorted(self.inner.detect_windows(image, corners, WINDOW, WINDOW), key=lambda d: -d.conf):
             if all(family(d.cls) != family(s.cls) or iou(d.box, s.box) <= SAME_OBJECT_IOU for s in seen):
