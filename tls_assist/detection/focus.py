@@ -52,6 +52,11 @@ def _on_grid(start: float, last: int) -> int:
     return int(min(max(0, round(start / STRIDE) * STRIDE), last))
 
 
+def _small(d: Detection) -> bool:
+    """Whether ``d`` is small enough to open a window, and so to be replaced by a window's view of it."""
+    return d.box[3] - d.box[1] < SMALL_PX
+
+
 def _inside(box: Sequence[float], corner: tuple[int, int], size: int, margin: float = INSIDE_MARGIN) -> bool:
     x, y = corner
     return box[0] >= x + margin and box[1] >= y + margin and box[2] <= x + size - margin and \
@@ -139,7 +144,7 @@ class FocusDetector:
         if bottom < WINDOW or w < WINDOW:
             return []
         return windows_around(
-            found, lambda d: d.box[3] - d.box[1] < SMALL_PX and d.conf >= self.window_floor, WINDOW,
+            found, lambda d: _small(d) and d.conf >= self.window_floor, WINDOW,
             self.max_windows, lambda cx, cy: (_on_grid(cx - WINDOW / 2, w - WINDOW), _on_grid(cy - WINDOW / 2,
                                                                                              bottom - WINDOW)))
 
@@ -149,8 +154,7 @@ class FocusDetector:
         proposed = self.shrunk_pass(image)
         corners = self.windows(image, proposed)
         found = [d for d in proposed if d.conf >= self._own_floors[d.cls]]  # what the detector itself reports
-        kept = [d for d in found
-                if d.box[3] - d.box[1] >= SMALL_PX or not any(_inside(d.box, c, WINDOW) for c in corners)]
+        kept = [d for d in found if not (_small(d) and any(_inside(d.box, c, WINDOW) for c in corners))]
         seen: list[Detection] = []
         for d in sorted(self.inner.detect_windows(image, corners, WINDOW, WINDOW), key=lambda d: -d.conf):
             if all(family(d.cls) != family(s.cls) or iou(d.box, s.box) <= SAME_OBJECT_IOU for s in seen):
