@@ -10,6 +10,7 @@ import yaml
 
 from training_helpers import read_labels
 from tls_assist.training import dataset as ds
+from tls_assist.training import corruptions
 from tls_assist.training import val_sets as vs
 from tls_assist.types import ALL_CLASSES
 
@@ -120,3 +121,26 @@ def test_the_dataset_command_says_when_the_extra_sets_fail(tmp_path, monkeypatch
     assert ds.main([str(tmp_path / "ds"), "--val-variants"]) == 1
     err = capsys.readouterr().err
     assert "could not be written (a.jpg and b.jpg differ in size" in err and "the dataset itself is complete" in err
+
+
+def test_corrupted_variant_is_the_frames_under_one_corruption_with_the_labels(small_builds):
+    a = small_builds[0]
+    frames = sorted((a / "images" / "val").glob("*.jpg"))
+    info = vs.build_corrupted_variant(a, "haze", 3, "val", seed=0)
+    assert info == {"split": "val_haze3", "images": len(frames), "corruption": "haze", "severity": 3,
+                    "parameter": 0.45}
+    for index, src in enumerate(frames):
+        clean = cv2.imread(str(src))
+        hazy = cv2.imread(str(a / "images" / "val_haze3" / f"{src.stem}.png"))
+        expected = corruptions.CORRUPTIONS["haze"](clean, 3, corruptions.corruption_seed(0, "haze", 3, index))
+        assert np.array_equal(hazy, expected)  # PNG: the corruption and nothing else
+    assert read_labels(a, "val_haze3") == read_labels(a, "val")
+    assert yaml.safe_load((a / "data_val_haze3.yaml").read_text())["val"] == "images/val_haze3"
+
+
+def test_the_dataset_command_refuses_an_unknown_corruption(tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:
+        ds.main([str(tmp_path / "ds"), "--val-variants", "--val-corruptions", "fog"])
+    assert stop.value.code == 2
+    assert "--val-corruptions: unknown corruption 'fog'" in capsys.readouterr().err
+    assert not (tmp_path / "ds").exists()  # refused before anything is built

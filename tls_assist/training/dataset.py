@@ -474,6 +474,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
 def main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
+    from tls_assist.training.corruptions import CORRUPTIONS, parse_corruptions
     from tls_assist.training.val_sets import VAL_SCALES, build_val_variants
 
     ap = argparse.ArgumentParser(description="build the tls-assist YOLO dataset")
@@ -492,9 +493,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="with --val-variants: the sizes of the resized held-out sets, data_val_x<S>.yaml and "
                          "data_val_tl_real_x<S>.yaml "
                          "(default: 0.5); e.g. 0.75 shows what a detector input of 0.75 of the panorama would see")
+    ap.add_argument("--val-corruptions", nargs="+", default=[], metavar="NAME[:SEVERITY]",
+                    help="with --val-variants: also the held-out frames (and those with real heads) under these "
+                         "camera corruptions, data_val_<NAME><SEVERITY>.yaml; severity 1-3, default 2; 'all' = "
+                         f"every corruption ({', '.join(CORRUPTIONS)}); see tls_assist/training/corruptions.py")
     a = ap.parse_args(argv)
     if any(not 0.0 < s <= 4.0 for s in a.val_scales):
         ap.error(f"--val-scales: each size must lie in (0, 4], got {a.val_scales}")
+    try:
+        corrupted = [c for spec in a.val_corruptions for c in parse_corruptions(spec)]
+    except ValueError as e:
+        ap.error(f"--val-corruptions: {e}")
     try:
         cfg = dataset_config(a.seed, None, a.set, a.data_root)
     except ValueError as e:
@@ -503,7 +512,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(json.dumps({k: stats[k] for k in ("images", "boxes", "light_states_all_frames")}, indent=2))
     if a.val_variants:
         try:
-            build_val_variants(a.out_dir, cfg, scales=a.val_scales)
+            build_val_variants(a.out_dir, cfg, scales=a.val_scales, corrupted=corrupted)
         except (OSError, ValueError) as e:  # an unreadable or odd held-out frame: say which, keep the dataset
             print(f"dataset: the extra held-out sets could not be written ({e}); the dataset itself is complete",
                   file=sys.stderr)

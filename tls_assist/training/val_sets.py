@@ -10,7 +10,9 @@
   object at its own size);
 * ``val_panorama`` / ``val_tl_real_panorama``: each held-out frame as the LMDrive rig's stitched panorama shows it
   (:mod:`panorama`), where every object appears at the front camera's focal length, about 1.6x its size in the
-  frame.
+  frame;
+* ``val_<corruption><severity>`` / ``val_tl_real_<corruption><severity>`` (only those asked for): the frames under
+  one camera corruption of :mod:`corruptions` (``val_noise2``: sensor noise at severity 2).
 
 Everything is seeded or a pure function of the built frames, like the dataset itself.
 """
@@ -25,7 +27,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from tls_assist.training import carla_signs, compose, panorama
+from tls_assist.training import carla_signs, compose, corruptions, panorama
 from tls_assist.training.dataset import (VAL_TOWNS, DatasetConfig, list_carla, load_carla_frame, read_yolo_labels,
                                          write_data_yaml, write_origins, yolo_lines)
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES
@@ -35,11 +37,13 @@ VAL_SCALES = (0.5,)
 
 
 def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: bool = False,
-                       scales: Sequence[float] = VAL_SCALES) -> None:
+                       scales: Sequence[float] = VAL_SCALES,
+                       corrupted: Sequence[tuple[str, int]] = ()) -> None:
     """The extra held-out sets :func:`build_val_variant` (one per origin of the pasted objects),
     :func:`build_scaled_variant` (one per size in ``scales``, of the frames and of those with real heads),
     :func:`build_paired_variant` (the full-size frames, the real-head set and each resized set side by side) and
-    :func:`build_panorama_variant` (the full-size frames and the real-head set as the rig's panorama)."""
+    :func:`build_panorama_variant` (the full-size frames and the real-head set as the rig's panorama) and
+    :func:`build_corrupted_variant` (both under each (corruption, severity) of ``corrupted``)."""
     ds_dir = Path(ds_dir)
     for origin in VAL_ORIGINS:
         if not (only_missing and (ds_dir / f"data_val_{origin}.yaml").exists()):
@@ -54,6 +58,10 @@ def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: boo
     for source in ("val", "val_tl_real"):
         if not (only_missing and (ds_dir / f"data_{source}_panorama.yaml").exists()):
             build_panorama_variant(ds_dir, source)
+    for name, level in corrupted:
+        for source in ("val", "val_tl_real"):
+            if not (only_missing and (ds_dir / f"data_{corruptions.corrupted_split(source, name, level)}.yaml").exists()):
+                build_corrupted_variant(ds_dir, name, level, source, cfg.seed)
 
 
 #: The pasted-object origins of the held-out sets :func:`build_val_variant` writes.
@@ -155,6 +163,32 @@ def build_scaled_variant(ds_dir: str | Path, scale: float, source: str = "val") 
         n_img += 1
     write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
     return {"split": split, "images": n_img, "scale": scale}
+
+
+def build_corrupted_variant(ds_dir: str | Path, name: str, level: int, source: str = "val", seed: int = 0) -> dict:
+    """The held-out frames of ``images/<source>`` under the camera corruption ``name`` at severity ``level``
+    (:data:`corruptions.CORRUPTIONS`, each frame's draws seeded by ``seed``, the corruption and the frame's
+    index), labels and origins unchanged, as ``images/<source>_<name><level>`` (PNG: nothing added but the
+    corruption) and its ``data_*.yaml``."""
+    ds_dir = Path(ds_dir)
+    corruption = corruptions.CORRUPTIONS[name]
+    split = corruptions.corrupted_split(source, name, level)
+    _fresh_split_dirs(ds_dir, source, split)
+    n_img = 0
+    for index, path in enumerate(sorted((ds_dir / "images" / source).glob("*.jpg"))):
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if img is None:
+            raise FileNotFoundError(path)
+        out = corruption(img, level, corruptions.corruption_seed(seed, name, level, index))
+        cv2.imwrite(str(ds_dir / "images" / split / f"{path.stem}.png"), out, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        for sub in ("labels", "origins"):
+            label = ds_dir / sub / source / f"{path.stem}.txt"
+            if label.is_file():
+                shutil.copy(label, ds_dir / sub / split / label.name)
+        n_img += 1
+    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
+    return {"split": split, "images": n_img, "corruption": name, "severity": level,
+            "parameter": corruption.parameters[level - 1]}
 
 
 def paired_name(source: str) -> str:
