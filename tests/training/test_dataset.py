@@ -166,7 +166,8 @@ def test_real_lights_join_the_training_tiles_only_when_asked(tmp_path):
 @pytest.mark.parametrize("field, value, origin", [("distractors_per_frame", (3,), "distractor"),
                                                   ("windows_per_frame", (3,), "window"),
                                                   ("low_res_p", 1.0, "low_res"),
-                                                  ("sign_exposure_p", 1.0, "exposed_to_scene")])
+                                                  ("sign_exposure_p", 1.0, "exposed_to_scene"),
+                                                  ("camera_corruption_p", 1.0, "corrupted")])
 def test_pixel_only_options_change_pixels_never_labels(tmp_path, field, value, origin):
     without, with_fakes = _build_without_and_with(tmp_path, **{field: value})
     assert origin not in without["sign_origins"]["train"]
@@ -199,12 +200,20 @@ def test_low_res_keeps_the_tile_size_and_spreads_a_thin_head(factor, blurred):
     (["low_res_p=0.25", "low_res_range=[0.5, 0.7]"], {"low_res_p": 0.25, "low_res_range": (0.5, 0.7)}),
     (["sign_exposure_p=0.5", "sign_exposure_ratio=[1.2, 2.0]"],
      {"sign_exposure_p": 0.5, "sign_exposure_ratio": (1.2, 2.0)}),
+    (["camera_corruption_p=0.3", "camera_corruption_kinds=[noise, haze]"],
+     {"camera_corruption_p": 0.3, "camera_corruption_kinds": ("noise", "haze")}),
 ])
 def test_dataset_config_from_settings(settings, expected):
     cfg = ds.dataset_config(3, {"tile": 320}, settings, data_root="/data")
     assert cfg.seed == 3 and cfg.tile == 320 and cfg.data_root == "/data"
     for key, value in expected.items():
         assert getattr(cfg, key) == value
+
+
+def test_an_unknown_camera_corruption_kind_is_refused_before_building(tmp_path):
+    with pytest.raises(ValueError, match=r"camera_corruption_kinds: unknown \['fog'\]; known: noise"):
+        ds.build_dataset(tmp_path / "ds", ds.DatasetConfig(camera_corruption_kinds=("noise", "fog")), limit_frames=1)
+    assert not list(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize("setting", ["seed=4", "no_such_field=1", "downscale_p", "tile=[1"])

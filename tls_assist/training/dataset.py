@@ -48,7 +48,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from tls_assist.training import carla_signs, compose, lamp_state, negatives, panorama, relight
+from tls_assist.training import carla_signs, compose, corruptions, lamp_state, negatives, panorama, relight
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
 CLASS_ID = {c: i for i, c in enumerate(ALL_CLASSES)}
@@ -63,6 +63,7 @@ RELIGHT_SEED_OFFSET = 5000
 PANORAMA_SEED_OFFSET = 6000
 LOW_RES_SEED_OFFSET = 7000
 EXPOSURE_SEED_OFFSET = 8000
+CORRUPTION_SEED_OFFSET = 9000
 
 
 DEVELOPER_DATA = Path("/work/shared/data")  # where the developer machines keep the data packs
@@ -127,6 +128,12 @@ class DatasetConfig:
     # of a build without it
     sign_exposure_p: float = 0.0
     sign_exposure_ratio: tuple = compose.SCENE_EXPOSURE_RATIO
+    # share of training tiles under one camera corruption (``corruptions``: a kind of ``camera_corruption_kinds``
+    # and a severity 1-3, drawn uniformly), as a real camera shows the scene; the kinds left out of the default
+    # (defocus, underexposure, colour cast) stay unseen, so their held-out sets still measure generalisation;
+    # 0 keeps the draws of a build without it
+    camera_corruption_p: float = 0.0
+    camera_corruption_kinds: tuple = ("noise", "jpeg", "motion_blur", "haze")
     gtsrb_val_fraction: float = 0.2
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
@@ -289,6 +296,9 @@ def write_data_yaml(path: Path, root: Path, val: str) -> None:
 def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_frames: int | None = None) -> dict:
     """Build the dataset into ``out_dir`` (replaced if present) and return its stats."""
     cfg = cfg or DatasetConfig()
+    unknown = [k for k in cfg.camera_corruption_kinds if k not in corruptions.CORRUPTIONS]
+    if unknown:
+        raise ValueError(f"camera_corruption_kinds: unknown {unknown}; known: {', '.join(corruptions.CORRUPTIONS)}")
     out = Path(out_dir)
     tmp = out.with_name(out.name + ".partial")
     if tmp.exists():
@@ -326,6 +336,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
     panorama_rng = np.random.default_rng(cfg.seed + PANORAMA_SEED_OFFSET)
     low_res_rng = np.random.default_rng(cfg.seed + LOW_RES_SEED_OFFSET)
     exposure_rng = np.random.default_rng(cfg.seed + EXPOSURE_SEED_OFFSET)
+    corruption_rng = np.random.default_rng(cfg.seed + CORRUPTION_SEED_OFFSET)
 
     stems = list_carla(root)
     if limit_frames:
@@ -437,6 +448,11 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
                 if cfg.low_res_p and low_res_rng.random() < cfg.low_res_p:
                     t = low_res(t, float(low_res_rng.uniform(*cfg.low_res_range)))
                     origin_counts["train"]["low_res"] += 1
+                if cfg.camera_corruption_p and corruption_rng.random() < cfg.camera_corruption_p:
+                    kind = str(corruption_rng.choice(cfg.camera_corruption_kinds))
+                    t = corruptions.CORRUPTIONS[kind](t, int(corruption_rng.integers(1, 4)), corruption_rng)
+                    origin_counts["train"]["corrupted"] += 1
+                    origin_counts["train"][f"corrupted_{kind}"] += 1
                 save("train", f"{stem}_v{v}_t{k}", t, tb)
     # extra random (mostly negative) tiles from training frames, native scale, no composites
     train_stems = [s for s in stems if not s.startswith(VAL_TOWNS)]
