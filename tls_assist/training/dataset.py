@@ -130,10 +130,10 @@ class DatasetConfig:
     sign_exposure_ratio: tuple = compose.SCENE_EXPOSURE_RATIO
     # share of training tiles under one camera corruption (``corruptions``: a kind of ``camera_corruption_kinds``
     # and a severity 1-3, drawn uniformly), as a real camera shows the scene; the kinds left out of the default
-    # (defocus, underexposure, colour cast) stay unseen, so their held-out sets still measure generalisation;
-    # 0 keeps the draws of a build without it
+    # (defocus, underexposure) stay unseen, so their held-out sets still measure generalisation; 0 keeps the
+    # draws of a build without it
     camera_corruption_p: float = 0.0
-    camera_corruption_kinds: tuple = ("noise", "jpeg", "motion_blur", "haze")
+    camera_corruption_kinds: tuple = ("noise", "jpeg", "motion_blur", "haze", "colour_cast")
     gtsrb_val_fraction: float = 0.2
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
