@@ -22,7 +22,7 @@ from __future__ import annotations
 import shutil
 from collections import Counter
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -140,28 +140,40 @@ def _fresh_split_dirs(ds_dir: Path, source: str, split: str) -> None:
             d.mkdir(parents=True)
 
 
-def build_scaled_variant(ds_dir: str | Path, scale: float, source: str = "val") -> dict:
-    """The held-out frames of ``images/<source>`` resized by ``scale`` (INTER_AREA), labels unchanged (YOLO
-    labels are relative), as ``images/<source>_x<scale>`` and ``data_<source>_x<scale>.yaml`` (``val_x0.5``):
-    at 0.5 the held-out town's 15-50 px lights become the 8-25 px lights a 10-15 px target needs, of which the
-    full-size frames hold one."""
-    ds_dir = Path(ds_dir)
-    split = f"{source}_x{scale:g}"
+def _each_frame_relabelled_as_is(ds_dir: Path, source: str, split: str,
+                                 write: Callable[[int, Path, np.ndarray], None]) -> int:
+    """A fresh ``split`` made frame by frame from ``images/<source>``: ``write(index, path, frame)`` writes each
+    frame's new image, its labels and origins are copied unchanged (YOLO labels are relative), then the split's
+    ``data_*.yaml``. Returns how many frames."""
     _fresh_split_dirs(ds_dir, source, split)
     n_img = 0
-    for path in sorted((ds_dir / "images" / source).glob("*.jpg")):
+    for index, path in enumerate(sorted((ds_dir / "images" / source).glob("*.jpg"))):
         img = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if img is None:
             raise FileNotFoundError(path)
-        size = (max(1, round(img.shape[1] * scale)), max(1, round(img.shape[0] * scale)))
-        cv2.imwrite(str(ds_dir / "images" / split / path.name), cv2.resize(img, size, interpolation=cv2.INTER_AREA),
-                    [cv2.IMWRITE_JPEG_QUALITY, 95])
+        write(index, path, img)
         for sub in ("labels", "origins"):
             label = ds_dir / sub / source / f"{path.stem}.txt"
             if label.is_file():
                 shutil.copy(label, ds_dir / sub / split / label.name)
         n_img += 1
     write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
+    return n_img
+
+
+def build_scaled_variant(ds_dir: str | Path, scale: float, source: str = "val") -> dict:
+    """The held-out frames of ``images/<source>`` resized by ``scale`` (INTER_AREA), labels unchanged (YOLO
+    labels are relative), as ``images/<source>_x<scale>`` and ``data_<source>_x<scale>.yaml`` (``val_x0.5``):
+    at 0.5 the held-out town's 15-50 px lights become the 8-25 px lights a 10-15 px target needs, of which the
+    full-size frames hold one."""
+    split = f"{source}_x{scale:g}"
+
+    def resized(index: int, path: Path, img: np.ndarray) -> None:
+        size = (max(1, round(img.shape[1] * scale)), max(1, round(img.shape[0] * scale)))
+        cv2.imwrite(str(Path(ds_dir) / "images" / split / path.name),
+                    cv2.resize(img, size, interpolation=cv2.INTER_AREA), [cv2.IMWRITE_JPEG_QUALITY, 95])
+
+    n_img = _each_frame_relabelled_as_is(Path(ds_dir), source, split, resized)
     return {"split": split, "images": n_img, "scale": scale}
 
 
@@ -170,23 +182,14 @@ def build_corrupted_variant(ds_dir: str | Path, name: str, level: int, source: s
     (:data:`corruptions.CORRUPTIONS`, each frame's draws seeded by ``seed``, the corruption and the frame's
     index), labels and origins unchanged, as ``images/<source>_<name><level>`` (PNG: nothing added but the
     corruption) and its ``data_*.yaml``."""
-    ds_dir = Path(ds_dir)
     corruption = corruptions.CORRUPTIONS[name]
     split = corruptions.corrupted_split(source, name, level)
-    _fresh_split_dirs(ds_dir, source, split)
-    n_img = 0
-    for index, path in enumerate(sorted((ds_dir / "images" / source).glob("*.jpg"))):
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if img is None:
-            raise FileNotFoundError(path)
+
+    def corrupted(index: int, path: Path, img: np.ndarray) -> None:
         out = corruption(img, level, corruptions.corruption_seed(seed, name, level, index))
-        cv2.imwrite(str(ds_dir / "images" / split / f"{path.stem}.png"), out, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        for sub in ("labels", "origins"):
-            label = ds_dir / sub / source / f"{path.stem}.txt"
-            if label.is_file():
-                shutil.copy(label, ds_dir / sub / split / label.name)
-        n_img += 1
-    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
+        cv2.imwrite(str(Path(ds_dir) / "images" / split / f"{path.stem}.png"), out, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+
+    n_img = _each_frame_relabelled_as_is(Path(ds_dir), source, split, corrupted)
     return {"split": split, "images": n_img, "corruption": name, "severity": level,
             "parameter": corruption.parameters[level - 1]}
 
