@@ -5,10 +5,11 @@ The models will also be measured on frames and photographs we do not have; a rea
 compression, motion and focus blur, haze, exposure and white-balance errors that the clean CARLA frames of the
 training and validation data never show. As in ImageNet-C (Hendrycks and Dietterich, "Benchmarking Neural Network
 Robustness to Common Corruptions and Perturbations", ICLR 2019), each corruption is applied to the held-out frames
-at three severities, and the detector is scored on them as on the clean frames (``tls-assist eval``); no training
-image is ever corrupted this way, so the figures measure generalisation, not fit. The severities are camera-like
-(level 2 is what a dash camera shows on an ordinary day), far milder than ImageNet-C's, because a detector that
-sees 3-px-wide lights is measured here, not a classifier of whole objects.
+at three severities, and the detector is scored on them as on the clean frames (``tls-assist eval``). The shipped
+model never saw a corrupted training image, so for it the figures measure generalisation, not fit; a training run
+may ask for corrupted tiles (``DatasetConfig.camera_corruption_p``), keeping some kinds unseen. The severities are
+camera-like (level 2 is what a dash camera shows on an ordinary day), far milder than ImageNet-C's, because a
+detector that sees 3-px-wide lights is measured here, not a classifier of whole objects.
 
 Every corruption is a pure function of the frame, its severity and a seeded generator (the held-out sets are
 reproducible bit for bit); frames are BGR uint8, as OpenCV reads them.
@@ -65,9 +66,7 @@ def _jpeg(image: np.ndarray, quality: float, rng: np.random.Generator) -> np.nda
 def _motion_blur(image: np.ndarray, length: float, rng: np.random.Generator) -> np.ndarray:
     # a horizontal smear: the camera yawing in a turn, the strongest motion blur a front camera sees
     n = int(length)
-    kernel = np.zeros((n, n), np.float32)
-    kernel[n // 2, :] = 1.0 / n
-    return cv2.filter2D(image, -1, kernel, borderType=cv2.BORDER_REFLECT)
+    return cv2.filter2D(image, -1, np.full((1, n), 1.0 / n, np.float32), borderType=cv2.BORDER_REFLECT)
 
 
 def _defocus(image: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:

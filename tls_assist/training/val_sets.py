@@ -60,7 +60,8 @@ def build_val_variants(ds_dir: str | Path, cfg: DatasetConfig, only_missing: boo
             build_panorama_variant(ds_dir, source)
     for name, level in corrupted:
         for source in ("val", "val_tl_real"):
-            if not (only_missing and (ds_dir / f"data_{corruptions.corrupted_split(source, name, level)}.yaml").exists()):
+            split = corruptions.corrupted_split(source, name, level)
+            if not (only_missing and (ds_dir / f"data_{split}.yaml").exists()):
                 build_corrupted_variant(ds_dir, name, level, source, cfg.seed)
 
 
@@ -140,8 +141,8 @@ def _fresh_split_dirs(ds_dir: Path, source: str, split: str) -> None:
             d.mkdir(parents=True)
 
 
-def _each_frame_relabelled_as_is(ds_dir: Path, source: str, split: str,
-                                 write: Callable[[int, Path, np.ndarray], None]) -> int:
+def _split_frame_by_frame(ds_dir: Path, source: str, split: str,
+                          write: Callable[[int, Path, np.ndarray], None]) -> int:
     """A fresh ``split`` made frame by frame from ``images/<source>``: ``write(index, path, frame)`` writes each
     frame's new image, its labels and origins are copied unchanged (YOLO labels are relative), then the split's
     ``data_*.yaml``. Returns how many frames."""
@@ -173,7 +174,7 @@ def build_scaled_variant(ds_dir: str | Path, scale: float, source: str = "val") 
         cv2.imwrite(str(Path(ds_dir) / "images" / split / path.name),
                     cv2.resize(img, size, interpolation=cv2.INTER_AREA), [cv2.IMWRITE_JPEG_QUALITY, 95])
 
-    n_img = _each_frame_relabelled_as_is(Path(ds_dir), source, split, resized)
+    n_img = _split_frame_by_frame(Path(ds_dir), source, split, resized)
     return {"split": split, "images": n_img, "scale": scale}
 
 
@@ -189,7 +190,7 @@ def build_corrupted_variant(ds_dir: str | Path, name: str, level: int, source: s
         out = corruption(img, level, corruptions.corruption_seed(seed, name, level, index))
         cv2.imwrite(str(Path(ds_dir) / "images" / split / f"{path.stem}.png"), out, [cv2.IMWRITE_PNG_COMPRESSION, 1])
 
-    n_img = _each_frame_relabelled_as_is(Path(ds_dir), source, split, corrupted)
+    n_img = _split_frame_by_frame(Path(ds_dir), source, split, corrupted)
     return {"split": split, "images": n_img, "corruption": name, "severity": level,
             "parameter": corruption.parameters[level - 1]}
 
