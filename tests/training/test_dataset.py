@@ -256,6 +256,15 @@ def test_bad_val_scales_are_a_usage_error(tmp_path, argv, capsys):
     assert not (tmp_path / "ds").exists()  # refused before anything was built
 
 
+@pytest.mark.parametrize("argv", [["--val-scales", "0.75"], ["--val-corruptions", "noise"],
+                                  ["--val-scales", "0.5", "--val-corruptions", "all:3"]])
+def test_held_out_set_choices_without_val_variants_are_a_usage_error(tmp_path, argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        ds.main([str(tmp_path / "ds"), *argv])
+    assert e.value.code == 2 and "add --val-variants" in capsys.readouterr().err
+    assert not (tmp_path / "ds").exists()  # refused before anything was built, not silently without those sets
+
+
 @needs_data
 def test_yellow_relight_turns_training_heads_yellow_and_leaves_the_held_out_town(tmp_path):
     without, relit = _build_without_and_with(tmp_path, yellow_relight_p=1.0)

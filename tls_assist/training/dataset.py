@@ -505,7 +505,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "(data_val_tl_real.yaml), both at half size (data_val_x0.5.yaml, data_val_tl_real_x0.5.yaml) and the frames "
                          "two by two side by side (data_val_pairs.yaml, data_val_pairs_tl_real.yaml, "
                          "data_val_pairs_x0.5.yaml)")
-    ap.add_argument("--val-scales", type=float, nargs="+", default=list(VAL_SCALES), metavar="S",
+    ap.add_argument("--val-scales", type=float, nargs="+", default=None, metavar="S",
                     help="with --val-variants: the sizes of the resized held-out sets, data_val_x<S>.yaml and "
                          "data_val_tl_real_x<S>.yaml "
                          "(default: 0.5); e.g. 0.75 shows what a detector input of 0.75 of the panorama would see")
@@ -514,6 +514,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "camera corruptions, data_val_<NAME><SEVERITY>.yaml; severity 1-3, default 2; 'all' = "
                          f"every corruption ({', '.join(CORRUPTIONS)}); see tls_assist/training/corruptions.py")
     a = ap.parse_args(argv)
+    if not a.val_variants and (a.val_scales is not None or a.val_corruptions):
+        # refused before the build: the held-out sets asked for would otherwise be silently missing
+        ap.error("--val-scales and --val-corruptions choose among the extra held-out sets: add --val-variants")
+    a.val_scales = list(VAL_SCALES) if a.val_scales is None else a.val_scales
     if any(not 0.0 < s <= 4.0 for s in a.val_scales):
         ap.error(f"--val-scales: each size must lie in (0, 4], got {a.val_scales}")
     try:
