@@ -88,7 +88,11 @@ def setup_offline(run_dir: Path) -> Path:
     return cfg_dir
 
 
-def _import_ultralytics(threads: int):
+def _import_ultralytics(threads: int, workdir: Path):
+    """Ultralytics' YOLO class, offline; ``workdir`` holds its config unless a run (``setup_offline``) has already
+    chosen one, so that the Python API (``export_onnx``, ``evaluate``) works outside ``tls-assist train`` too."""
+    if "YOLO_CONFIG_DIR" not in os.environ:
+        setup_offline(Path(workdir))
     from ultralytics import YOLO, settings
     import ultralytics.utils.torch_utils as tu
     import torch
@@ -256,7 +260,7 @@ def train(preset: str, run_dir: Path, seed: int, overrides: dict | None = None, 
         cfg = dataset_config(seed, p["dataset"], dataset_settings, data_root)
         build_dataset(ds_dir, cfg)
         print(f"dataset built in {time.time() - t0:.0f}s -> {ds_dir}", flush=True)
-    YOLO = _import_ultralytics(threads or p["threads"])
+    YOLO = _import_ultralytics(threads or p["threads"], run_dir)
     wdir = run_dir / "train" / "weights"
     last = wdir / "last.pt"
     if last.exists():
@@ -296,7 +300,7 @@ def train(preset: str, run_dir: Path, seed: int, overrides: dict | None = None, 
 
 
 def export_onnx(best_pt: Path, out_onnx: Path, imgsz: int, threads: int = 2) -> Path:
-    YOLO = _import_ultralytics(threads)
+    YOLO = _import_ultralytics(threads, Path(out_onnx).parent)
     f = YOLO(str(best_pt)).export(format="onnx", opset=17, dynamic=True, simplify=True, imgsz=imgsz,
                                   device="cpu", half=False)
     out_onnx.parent.mkdir(parents=True, exist_ok=True)
@@ -331,7 +335,7 @@ def _count_instances(label_dir: Path) -> dict:
 def evaluate(weights: Path, run_dir: Path, imgsz: int, tile_imgsz: int, threads: int = 2) -> dict:
     """Held-out metrics (Town02 frames + held-out-track sign composites) with Ultralytics' validator.
     ``weights`` may be the .pt or the .onnx (then onnxruntime runs it through Ultralytics' AutoBackend)."""
-    YOLO = _import_ultralytics(threads)
+    YOLO = _import_ultralytics(threads, run_dir)
     ds = run_dir / "dataset"
     out = {}
     sets = [("val_full_frames", ds / "data_full.yaml", imgsz, "val"),
@@ -359,7 +363,7 @@ def onnx_consistency(onnx_path: Path, best_pt: Path, images: Sequence[Path], siz
 
     from tls_assist.detection import OnnxDetector
 
-    YOLO = _import_ultralytics(threads)
+    YOLO = _import_ultralytics(threads, Path(onnx_path).parent)
     detector = OnnxDetector(onnx_path, {name: 0.25 for name in ALL_CLASSES}, imgsz=size, nms_iou=0.7,
                             threads=threads)
     model = YOLO(str(best_pt))
