@@ -1,7 +1,7 @@
 """python experiments/weight_average.py A.onnx B.onnx ALPHA OUT.onnx
 
 (1 - ALPHA) x A + ALPHA x B, initializer by initializer, for two exports of the same network (a model and its
-fine-tuned descendant: WiSE-FT, Wortsman et al., CVPR 2022). Tried on stage 8 and stage 9 (model card)."""
+fine-tuned descendant: WiSE-FT, Wortsman et al., CVPR 2022). Tried on stage 8 and stage 9, and on the shipped detector and stage 17 (model card)."""
 import sys
 
 import onnx
