@@ -293,6 +293,33 @@ def test_target_rounding(value, op, target, passed, margin):
     assert t["pass"] is passed and (margin is None and t["margin"] is None or t["margin"] == pytest.approx(margin))
 
 
+@pytest.mark.parametrize("value, n, lo, hi", [
+    (0.5, 10, 0.2366, 0.7634),  # symmetric about a half
+    (1.0, 106, 0.9650, 1.0),  # every one of 106 found: n / (n + z^2) below, not a point at 1
+    (0.0, 10, 0.0, 0.2775),
+    (106 / 116, 116, 0.8486, 0.9525),  # the panorama's light precision: the 0.95 target inside the interval
+])
+def test_wilson_interval(value, n, lo, hi):
+    from tls_assist.evaluation.metrics import wilson_interval
+
+    assert wilson_interval(value, n) == pytest.approx((lo, hi), abs=1e-4)
+
+
+def test_proportion_targets_carry_their_interval_and_f1_and_latency_do_not():
+    from tls_assist.evaluation.tables import targets_table
+
+    gts = [("red", box_of_height(x, 20)) for x in range(0, 1000, 100)] + [("stop", box_of_height(3000, 30))]
+    preds = [(c, 0.9, b) for c, b in gts[:9]] + [("stop", 0.9, gts[-1][1])]
+    targets = check_targets(report([image(gts, preds)]), 70.0)
+    t = {x["key"]: x for x in targets}
+    lo, hi = t["light_ge15_recall"]["interval_95"]
+    assert lo < 0.9 < hi and (lo, hi) == pytest.approx((0.5958, 0.9821), abs=1e-4)  # 9 of 10
+    assert t["light_state_accuracy"]["interval_95"][1] == pytest.approx(1.0)
+    assert t["sign_f1_icon:stop"]["interval_95"] is None and t["latency_720x1280"]["interval_95"] is None
+    rendered = targets_table({"targets": targets})
+    assert "95 % interval" in rendered.splitlines()[0] and "0.596-0.982" in rendered
+
+
 def test_lights_of_each_origin_are_scored_apart_in_any_state():
     carla, real_big, real_small = box_of_height(0, 30), box_of_height(100, 40), box_of_height(200, 12)
     im = ImageData.make([carla, real_big, real_small], [C["red"], C["green"], C["yellow"]],

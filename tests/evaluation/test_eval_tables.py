@@ -31,7 +31,7 @@ def test_render_has_every_table_and_one_row_per_model():
         assert text.count(f"#### {heading}") == 2
     assert "| red | 1 | 1 | 1 | 0 | 1.000 | 1.000 | 1.000 | 1.000 | 1.000 |" in text
     assert "| GT red | 1 | 0 | 0 | 0 | 0 |" in text
-    assert "| detector 720x1280 median ms (onnxruntime CPU) | 42.000 | <= 60 | PASS | 18.000 |" in text
+    assert "| detector 720x1280 median ms (onnxruntime CPU) | 42.000 | - | <= 60 | PASS | 18.000 |" in text
     assert "* skipped x" in text and "* a note" in text
 
 

@@ -518,16 +518,29 @@ REAL_ORIGINS = ("gtsrb", "real")
 REAL_SIGN_CLASSES = ("stop", "yield", "speed_30", "speed_60")
 
 
+def wilson_interval(value: float, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval (95 % for ``z`` 1.96) of a proportion ``value`` seen in ``n`` trials: how far a
+    recall or precision measured on ``n`` objects could lie from the detector's true rate. Unlike the normal
+    approximation it stays inside [0, 1] and is not empty at 0 or 1."""
+    z2n = z * z / n
+    centre = (value + z2n / 2) / (1 + z2n)
+    half = z * math.sqrt(value * (1 - value) / n + z2n / (4 * n)) / (1 + z2n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 def _target(key: str, name: str, value: float | None, target: float, op: str, n: int | None,
-            note: str = "") -> dict[str, Any]:
+            note: str = "", proportion: bool = False) -> dict[str, Any]:
+    """One target's verdict; a ``proportion`` (a recall, precision or accuracy of ``n`` trials) also gets its 95 %
+    Wilson interval, so that a pass or a miss by less than the sample can resolve reads as such."""
     if value is None:
         passed, margin = None, None
     else:
         margin = value - target if op == ">=" else target - value
         margin = 0.0 if abs(margin) < 1e-9 else margin  # F1 = 0.9 computed as 0.8999999999 passes 0.9
         passed = margin >= 0
+    interval = list(wilson_interval(value, n)) if proportion and value is not None and n else None
     return {"key": key, "name": name, "value": value, "target": target, "op": op, "pass": passed,
-            "margin": margin, "n": n, "note": note}
+            "margin": margin, "n": n, "interval_95": interval, "note": note}
 
 
 def check_targets(report: Mapping[str, Any], latency_median_ms: float | None = None,
@@ -546,17 +559,18 @@ def check_targets(report: Mapping[str, Any], latency_median_ms: float | None = N
             den = sum(lb[b][n_key] for b in ("15-25", ">=25"))
             return num / den if den else None
 
-        out.append(_target("light_ge15_recall", "lights >= 15 px recall", merged("recall", "gt"), 0.95, ">=", ge15_gt))
+        out.append(_target("light_ge15_recall", "lights >= 15 px recall", merged("recall", "gt"), 0.95, ">=", ge15_gt,
+                           proportion=True))
         out.append(_target("light_ge15_precision", "lights >= 15 px precision", merged("precision", "pred"), 0.95,
-                           ">=", ge15_pred))
+                           ">=", ge15_pred, proportion=True))
         out.append(_target("light_10_15_recall", "lights 10-15 px recall", lb["10-15"]["recall"], 0.80, ">=",
-                           lb["10-15"]["gt"]))
+                           lb["10-15"]["gt"], proportion=True))
         conf = report["light_detection"]["confusion"]
         unstated = conf["without_state"]["gt"]
         note = (f"{unstated} GT lights without a state left out" if unstated
                 else "all GT lights have a readable lamp (the dataset masks the rest)")
         out.append(_target("light_state_accuracy", "light state accuracy (matched)", conf["state_accuracy"], 0.97,
-                           ">=", conf["matched"], note))
+                           ">=", conf["matched"], note, proportion=True))
     if m is not None:
         names = list(report["classes"])
         origins = set(m.gt_origin.tolist()) - {""}

@@ -144,8 +144,10 @@ def targets_table(model: Mapping[str, Any]) -> str:
     rows = []
     for t in model["targets"]:
         status = {True: "PASS", False: "FAIL", None: "n/a"}[t["pass"]]
-        rows.append([t["name"], t["value"], f"{t['op']} {t['target']:g}", status, t["margin"], t["n"], t["note"]])
-    return table(["target", "value", "required", "result", "margin", "n", "note"], rows)
+        interval = t.get("interval_95")
+        rows.append([t["name"], t["value"], f"{interval[0]:.3f}-{interval[1]:.3f}" if interval else "-",
+                     f"{t['op']} {t['target']:g}", status, t["margin"], t["n"], t["note"]])
+    return table(["target", "value", "95 % interval", "required", "result", "margin", "n", "note"], rows)
 
 
 def latency_table(model: Mapping[str, Any]) -> str:
