@@ -120,9 +120,17 @@ def test_held_out_tracks_never_reach_training(small_builds):
     from tls_assist.training import compose
 
     rows = compose.read_gtsrb_labels(DATA / "gtsrb_crops")
-    split = compose.split_gtsrb_tracks(rows, stats["config"]["gtsrb_val_fraction"], stats["config"]["seed"])
+    split = compose.split_gtsrb_tracks(rows, stats["config"]["gtsrb_val_fraction"], stats["config"]["split_seed"])
     assert not (split["train"] & split["val"])
     assert sorted(f"{c}/{t}" for c, t in split["val"]) == stats["gtsrb_val_tracks"]
+
+
+@needs_data
+def test_every_seed_holds_out_the_same_tracks():
+    """A model trained on a seed-1 build must not meet its own GTSRB tracks in a seed-0 build's held-out sets."""
+    held_out = {seed: ds.gtsrb_tracks(ds.DatasetConfig(seed=seed))["val"] for seed in (0, 1, 7)}
+    assert held_out[0] == held_out[1] == held_out[7]
+    assert ds.gtsrb_tracks(ds.DatasetConfig(split_seed=1))["val"] != held_out[0]  # the split's own seed moves it
 
 
 @needs_data

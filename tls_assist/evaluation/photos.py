@@ -35,14 +35,13 @@ class Photo:
 
 def photos(data_root: Path) -> list[Photo]:
     """Every photo of the two packs, with whether the shipped models' training held it out (the GTSRB split is
-    the dataset builder's, seed 0)."""
-    from tls_assist.training.compose import read_gtsrb_labels, split_gtsrb_tracks
-    from tls_assist.training.dataset import DatasetConfig
+    the dataset builder's default)."""
+    from tls_assist.training.compose import read_gtsrb_labels
+    from tls_assist.training.dataset import DatasetConfig, gtsrb_tracks
 
-    cfg = DatasetConfig()
     gtsrb, tl = data_root / "gtsrb_crops", data_root / "tl_crops"
     rows = read_gtsrb_labels(gtsrb)
-    held_out = split_gtsrb_tracks(rows, cfg.gtsrb_val_fraction, cfg.seed)["val"]
+    held_out = gtsrb_tracks(DatasetConfig(data_root=str(data_root)))["val"]
     out = [Photo("gtsrb_crops", r["cls"], gtsrb / r["file"], (r["cls"], r["track"]) in held_out) for r in rows]
     with open(tl / "manifest.csv", newline="") as fh:
         out += [Photo("tl_crops", r["cls"], tl / r["file"], r["package_split"] == "test") for r in csv.DictReader(fh)]

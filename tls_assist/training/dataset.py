@@ -135,12 +135,22 @@ class DatasetConfig:
     camera_corruption_p: float = 0.0
     camera_corruption_kinds: tuple = ("noise", "jpeg", "motion_blur", "haze", "colour_cast")
     gtsrb_val_fraction: float = 0.2
+    # seed of the draw of the held-out GTSRB tracks, apart from ``seed`` (the composites' draws): datasets built
+    # with other seeds then hold out the same tracks, so a model trained on one is never evaluated on tracks it
+    # trained on in another's held-out sets
+    split_seed: int = 0
     min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
     min_box_px: float = 3.0
     jpeg_quality: int = 92
 
     def to_json(self) -> dict:
         return asdict(self)
+
+
+def gtsrb_tracks(cfg: DatasetConfig) -> dict[str, set]:
+    """The GTSRB tracks of training (``"train"``) and of the held-out sets (``"val"``), as ``(class, track)``."""
+    rows = compose.read_gtsrb_labels(Path(cfg.data_root) / "gtsrb_crops")
+    return compose.split_gtsrb_tracks(rows, cfg.gtsrb_val_fraction, cfg.split_seed)
 
 
 def dataset_config(seed: int, preset: dict | None = None, settings: Sequence[str] = (),
@@ -316,8 +326,7 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
     neg_counts = Counter()
     origin_counts = {s: Counter() for s in ("train", "val_tiles", "val")}
 
-    rows = compose.read_gtsrb_labels(root / "gtsrb_crops")
-    tracks = compose.split_gtsrb_tracks(rows, cfg.gtsrb_val_fraction, cfg.seed)
+    tracks = gtsrb_tracks(cfg)
     icons = compose.load_icons(root / "icons")
     sources = {
         "train": icons + compose.load_gtsrb(root / "gtsrb_crops", tracks["train"]),

@@ -28,8 +28,8 @@ import cv2
 import numpy as np
 
 from tls_assist.training import carla_signs, compose, corruptions, panorama
-from tls_assist.training.dataset import (VAL_TOWNS, DatasetConfig, list_carla, load_carla_frame, read_yolo_labels,
-                                         write_data_yaml, write_origins, yolo_lines)
+from tls_assist.training.dataset import (VAL_TOWNS, DatasetConfig, gtsrb_tracks, list_carla, load_carla_frame,
+                                         read_yolo_labels, write_data_yaml, write_origins, yolo_lines)
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
 #: Sizes of the resized held-out sets :func:`build_val_variants` writes by default.
@@ -93,8 +93,7 @@ def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None
     for sub in ("images", "labels"):
         (ds_dir / sub / split).mkdir(parents=True)
     rng = np.random.default_rng(cfg.seed + 1000)
-    rows = compose.read_gtsrb_labels(root / "gtsrb_crops")
-    tracks = compose.split_gtsrb_tracks(rows, cfg.gtsrb_val_fraction, cfg.seed)
+    tracks = gtsrb_tracks(cfg)
     if origin == "gtsrb":
         sources = compose.load_gtsrb(root / "gtsrb_crops", tracks["val"])
     elif origin == "icon":
