@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +13,7 @@ import pytest
 import yaml
 
 from training_helpers import read_labels
+from tls_assist.evaluation.dataset import load_yolo_yaml
 from tls_assist.training import dataset as ds
 from tls_assist.types import ALL_CLASSES
 
@@ -58,14 +62,48 @@ def test_yolo_lines(boxes, w, h, expected):
 
 
 def test_data_yaml_quotes_names(tmp_path):
-    ds.write_data_yaml(tmp_path / "data.yaml", tmp_path, "val")
+    ds.write_data_yaml(tmp_path / "data.yaml", "val")
     text = (tmp_path / "data.yaml").read_text()
     assert '"off"' in text
     d = yaml.safe_load(text)
     assert d["names"] == {i: c for i, c in enumerate(ALL_CLASSES)}
     assert all(isinstance(v, str) for v in d["names"].values())  # `off` unquoted would be False
     assert d["train"] == "images/train" and d["val"] == "images/val"
+    assert "path" not in d  # the root is the yaml's folder, wherever the dataset is moved
 
+
+
+ULTRALYTICS_ROOT = """
+import sys
+from pathlib import Path
+from tls_assist.training.train import setup_offline
+setup_offline(Path(sys.argv[1]))
+from ultralytics.data.utils import check_det_dataset
+data = check_det_dataset(sys.argv[2])
+print(data["train"]); print(data["val"])
+"""
+
+
+def _tiny_dataset(root: Path) -> Path:
+    for split in ("train", "val"):
+        (root / "images" / split).mkdir(parents=True)
+        (root / "labels" / split).mkdir(parents=True)
+        (root / "images" / split / "f.jpg").write_bytes(b"not read here")
+        (root / "labels" / split / "f.txt").write_text("0 0.5 0.5 0.1 0.2\n")
+    ds.write_data_yaml(root / "data.yaml", "val")
+    return root
+
+
+def test_a_moved_dataset_still_resolves_to_where_it_is(tmp_path):
+    moved = tmp_path / "moved"
+    _tiny_dataset(tmp_path / "built").rename(moved)
+    assert [s.image_path.parent for s in load_yolo_yaml(moved / "data.yaml").samples] == [moved / "images" / "val"]
+    pytest.importorskip("ultralytics", reason="the [train] extra (torch, Ultralytics) is not installed")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("YOLO_")}
+    done = subprocess.run([sys.executable, "-c", ULTRALYTICS_ROOT, str(tmp_path / "cfg"), str(moved / "data.yaml")],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.splitlines()[-2:] == [str(moved / "images" / "train"), str(moved / "images" / "val")]
 
 @needs_data
 def test_build_is_deterministic(small_builds):

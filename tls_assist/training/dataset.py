@@ -298,9 +298,12 @@ def write_origins(path: Path, origins: Sequence[str]) -> None:
     path.write_text("".join(f"{o}\n" for o in origins))
 
 
-def write_data_yaml(path: Path, root: Path, val: str) -> None:
+def write_data_yaml(path: Path, val: str) -> None:
+    """An Ultralytics data.yaml in the dataset's root folder. No ``path`` key: Ultralytics and ``tls-assist
+    eval`` then take the yaml's own folder as the root, so a dataset moved or copied (or linked by
+    ``--reuse-dataset``) still trains and evaluates; an absolute path would keep pointing at where it was built."""
     names = "\n".join(f'  {i}: "{c}"' for i, c in enumerate(ALL_CLASSES))
-    path.write_text(f'path: "{root.resolve()}"\ntrain: images/train\nval: images/{val}\nnames:\n{names}\n')
+    path.write_text(f'train: images/train\nval: images/{val}\nnames:\n{names}\n')
 
 
 def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_frames: int | None = None) -> dict:
@@ -488,8 +491,8 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
         "gtsrb_val_tracks": sorted(f"{c}/{t}" for c, t in tracks["val"]),
     }
     (tmp / "stats.json").write_text(json.dumps(stats, indent=2))
-    write_data_yaml(tmp / "data.yaml", out, "val_tiles")
-    write_data_yaml(tmp / "data_full.yaml", out, "val")
+    write_data_yaml(tmp / "data.yaml", "val_tiles")
+    write_data_yaml(tmp / "data_full.yaml", "val")
     if out.exists():
         shutil.rmtree(out)
     tmp.rename(out)

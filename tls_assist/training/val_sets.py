@@ -126,7 +126,7 @@ def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None
                           [CARLA_SIGN_ORIGIN if c not in LIGHT_STATES else "carla" for c, _ in boxes])
         n_img += 1
         counts.update(c for c, _ in boxes)
-    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
+    write_data_yaml(ds_dir / f"data_{split}.yaml", split)
     return {"split": split, "images": n_img, "boxes": {c: counts.get(c, 0) for c in ALL_CLASSES}}
 
 
@@ -157,7 +157,7 @@ def _split_frame_by_frame(ds_dir: Path, source: str, split: str,
             if label.is_file():
                 shutil.copy(label, ds_dir / sub / split / label.name)
         n_img += 1
-    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
+    write_data_yaml(ds_dir / f"data_{split}.yaml", split)
     return n_img
 
 
@@ -229,7 +229,7 @@ def build_paired_variant(ds_dir: str | Path, source: str = "val") -> dict:
         if (ds_dir / "origins" / source).is_dir():
             write_origins(ds_dir / "origins" / split / f"{stem}.txt", origins)
         n_img += 1
-    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
+    write_data_yaml(ds_dir / f"data_{split}.yaml", split)
     return {"split": split, "images": n_img, "source": source}
 
 
@@ -266,6 +266,6 @@ def build_panorama_variant(ds_dir: str | Path, source: str = "val", fov_deg: flo
         n_img += 1
         n_box += len(kept)
         n_dropped += len(rows) - len(kept)
-    write_data_yaml(ds_dir / f"data_{split}.yaml", ds_dir, split)
+    write_data_yaml(ds_dir / f"data_{split}.yaml", split)
     return {"split": split, "images": n_img, "boxes": n_box, "left_out": n_dropped,
             "fov_deg": panorama.source_fov(fov_deg)}
