@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from tls_assist.config import DEFAULT_MODEL
+from tls_assist.errors import InputError
 from tls_assist.training import train as tr
 
 
@@ -184,7 +185,7 @@ def test_reuse_dataset_refuses_other_dataset(tmp_path):
     a, b = _fake_run(tmp_path, "a"), _fake_run(tmp_path, "b")
     ft = tmp_path / "ft"
     tr.reuse_dataset(a / "dataset", ft)
-    with pytest.raises(FileExistsError):
+    with pytest.raises(InputError, match="already holds another dataset"):
         tr.reuse_dataset(b / "dataset", ft)
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(InputError, match="not a built dataset"):
         tr.reuse_dataset(tmp_path / "missing", tmp_path / "ft2")

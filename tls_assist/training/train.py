@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
+from tls_assist.errors import InputError
 from tls_assist.training.dataset import build_dataset, dataset_config
 from tls_assist.training.val_sets import VAL_ORIGINS, build_val_variants
 from tls_assist.types import ALL_CLASSES
@@ -181,11 +182,13 @@ def reuse_dataset(src: Path, run_dir: Path) -> Path:
     """Symlink an existing (seeded) dataset into ``run_dir/dataset`` so it is not rebuilt."""
     src = Path(src).resolve()
     if not (src / "stats.json").exists():
-        raise FileNotFoundError(f"{src} is not a built dataset (no stats.json)")
+        raise InputError(f"--reuse-dataset {src}: not a built dataset (no stats.json); give the folder that "
+                         "`python -m tls_assist.training dataset` or an earlier run wrote, or leave the option out")
     dst = run_dir / "dataset"
     if dst.is_symlink() or dst.exists():
         if dst.resolve() != src:
-            raise FileExistsError(f"{dst} exists and is not {src}")
+            raise InputError(f"--reuse-dataset {src}: {dst} already holds another dataset ({dst.resolve()}); "
+                             "use a new --run-dir, or remove that folder")
         return dst
     run_dir.mkdir(parents=True, exist_ok=True)
     dst.symlink_to(src, target_is_directory=True)
