@@ -72,7 +72,6 @@ def test_data_yaml_quotes_names(tmp_path):
     assert "path" not in d  # the root is the yaml's folder, wherever the dataset is moved
 
 
-
 ULTRALYTICS_ROOT = """
 import sys
 from pathlib import Path
@@ -104,6 +103,7 @@ def test_a_moved_dataset_still_resolves_to_where_it_is(tmp_path):
                           capture_output=True, text=True, env=env, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.splitlines()[-2:] == [str(moved / "images" / "train"), str(moved / "images" / "val")]
+
 
 @needs_data
 def test_build_is_deterministic(small_builds):
