@@ -189,3 +189,31 @@ def test_reuse_dataset_refuses_other_dataset(tmp_path):
         tr.reuse_dataset(b / "dataset", ft)
     with pytest.raises(InputError, match="not a built dataset"):
         tr.reuse_dataset(tmp_path / "missing", tmp_path / "ft2")
+
+
+def test_reuse_dataset_refuses_a_moved_dataset_that_names_its_old_root(tmp_path):
+    a = _fake_run(tmp_path, "a")
+    (a / "dataset" / "data.yaml").write_text(f'path: "{tmp_path / "where_it_was_built"}"\ntrain: images/train\n')
+    with pytest.raises(InputError, match="delete its 'path:' line"):
+        tr.reuse_dataset(a / "dataset", tmp_path / "ft")
+    (a / "dataset" / "data.yaml").write_text(f'path: "{a / "dataset"}"\ntrain: images/train\n')  # not moved
+    assert tr.reuse_dataset(a / "dataset", tmp_path / "ft").resolve() == (a / "dataset").resolve()
+    (a / "dataset" / "data_full.yaml").write_text("path: [unclosed\n")
+    with pytest.raises(InputError, match="data_full.yaml is not valid YAML"):
+        tr.reuse_dataset(a / "dataset", tmp_path / "ft3")
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--skip-train", "--skip-eval"], "holds no trained weights"),
+    (["--reuse-dataset", "{tmp}/not_a_dataset", "--skip-train", "--skip-eval"], "not a built dataset"),
+])
+def test_train_command_mistakes_are_one_line_errors(tmp_path, monkeypatch, capsys, args, message):
+    from tls_assist.cli.main import main as cli
+
+    for key in ("YOLO_OFFLINE", "YOLO_AUTOINSTALL", "YOLO_CONFIG_DIR", "OPENVINO_TELEMETRY_OPTOUT", "WANDB_DISABLED",
+                "COMET_MODE"):  # the command's offline set-up writes these; restored after the test
+        monkeypatch.setenv(key, "")
+    argv = ["train", "--run-dir", str(tmp_path / "run"), *(a.format(tmp=tmp_path) for a in args)]
+    assert cli(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1

@@ -178,12 +178,30 @@ def init_record(init: Path, seed: int, time_h: float | None, preset: str, args: 
     return rec
 
 
+def _check_yaml_roots(src: Path) -> None:
+    """Datasets built before the data.yaml files lost their ``path`` key name the folder they were built in;
+    moved, Ultralytics would look for the images there and fail deep inside training."""
+    import yaml
+
+    for data_yaml in sorted(src.glob("data*.yaml")):
+        try:
+            data = yaml.safe_load(data_yaml.read_text(encoding="utf-8"))
+        except yaml.YAMLError as exc:
+            raise InputError(f"--reuse-dataset {src}: {data_yaml.name} is not valid YAML ({exc}); rebuild the "
+                             "dataset") from None
+        root = data.get("path") if isinstance(data, dict) else None
+        if root and Path(str(root)).resolve() != src:
+            raise InputError(f"--reuse-dataset {src}: {data_yaml.name} names another root ({root}), where it was "
+                             "built; delete its 'path:' line (its own folder is then the root) or rebuild the dataset")
+
+
 def reuse_dataset(src: Path, run_dir: Path) -> Path:
     """Symlink an existing (seeded) dataset into ``run_dir/dataset`` so it is not rebuilt."""
     src = Path(src).resolve()
     if not (src / "stats.json").exists():
         raise InputError(f"--reuse-dataset {src}: not a built dataset (no stats.json); give the folder that "
                          "`python -m tls_assist.training dataset` or an earlier run wrote, or leave the option out")
+    _check_yaml_roots(src)
     dst = run_dir / "dataset"
     if dst.is_symlink() or dst.exists():
         if dst.resolve() != src:
@@ -531,6 +549,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not a.skip_train:
         best = train(a.preset, run_dir, a.seed, overrides, a.threads, a.data_root, a.init, a.dataset_set,
                      a.prune, a.distill)
+    elif not best.is_file():
+        raise InputError(f"--skip-train: {run_dir} holds no trained weights ({best}); give the --run-dir of a "
+                         "finished run, or leave --skip-train out to train")
     train_s = time.time() - t0
     onnx_path = export_onnx(best, a.out, p["eval_imgsz"], p["threads"])
     size_mb = onnx_path.stat().st_size / 1e6
