@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -205,15 +206,15 @@ def test_reuse_dataset_refuses_a_moved_dataset_that_names_its_old_root(tmp_path)
 
 @pytest.mark.parametrize("args, message", [
     (["--skip-train", "--skip-eval"], "holds no trained weights"),
-    (["--reuse-dataset", "{tmp}/not_a_dataset", "--skip-train", "--skip-eval"], "not a built dataset"),
+    (["--reuse-dataset", "{tmp}/not_a_dataset", "--skip-eval"], "not a built dataset"),
 ])
 def test_train_command_mistakes_are_one_line_errors(tmp_path, monkeypatch, capsys, args, message):
     from tls_assist.cli.main import main as cli
 
-    for key in ("YOLO_OFFLINE", "YOLO_AUTOINSTALL", "YOLO_CONFIG_DIR", "OPENVINO_TELEMETRY_OPTOUT", "WANDB_DISABLED",
-                "COMET_MODE"):  # the command's offline set-up writes these; restored after the test
-        monkeypatch.setenv(key, "")
+    monkeypatch.setattr(os, "environ", os.environ.copy())  # the command's offline set-up writes variables
     argv = ["train", "--run-dir", str(tmp_path / "run"), *(a.format(tmp=tmp_path) for a in args)]
     assert cli(argv) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    if "--reuse-dataset" not in args:
+        assert not (tmp_path / "run").exists()  # a mistyped run folder is not created

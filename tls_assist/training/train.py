@@ -540,18 +540,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = parse_args(argv)
     p = PRESETS[a.preset]
     run_dir = a.run_dir.resolve()
+    best = run_dir / "train" / "weights" / "best.pt"
+    if a.skip_train and not best.is_file():  # before anything is written into a mistyped run folder
+        raise InputError(f"--skip-train: {run_dir} holds no trained weights ({best}); give the --run-dir of a "
+                         "finished run, or leave --skip-train out to train")
     setup_offline(run_dir)
     if a.reuse_dataset is not None:
         reuse_dataset(a.reuse_dataset, run_dir)
     overrides = {**a.train_overrides, **{k: v for k, v in (("time", a.time), ("epochs", a.epochs)) if v is not None}}
     t0 = time.time()
-    best = run_dir / "train" / "weights" / "best.pt"
     if not a.skip_train:
         best = train(a.preset, run_dir, a.seed, overrides, a.threads, a.data_root, a.init, a.dataset_set,
                      a.prune, a.distill)
-    elif not best.is_file():
-        raise InputError(f"--skip-train: {run_dir} holds no trained weights ({best}); give the --run-dir of a "
-                         "finished run, or leave --skip-train out to train")
     train_s = time.time() - t0
     onnx_path = export_onnx(best, a.out, p["eval_imgsz"], p["threads"])
     size_mb = onnx_path.stat().st_size / 1e6
