@@ -73,6 +73,13 @@ def test_overrides(overrides, check):
         ("detection: {lamp_look_rows: 0.9}", "lamp_look_rows must lie in (0, detection.rows = 0.8]"),
         ("detection: {rows: 1.5}", "detection.rows must lie in (0, 1]"),
         ("lights: {relevance: [", "not valid YAML"),
+        ("detection: {threads: -1}", "detection.threads must be >= 0"),
+        ("preprocessing: {min_view_std: .nan}", "min_view_std must be a number >= 0"),
+        ("preprocessing: {min_view_std: -1}", "min_view_std must be a number >= 0"),
+        ("preprocessing: {rig: {front: {fov_deg: 0}}}", "preprocessing.rig.front.fov_deg must lie in (0, 180)"),
+        ("preprocessing: {rig: {left: {fov_deg: 180}}}", "preprocessing.rig.left.fov_deg must lie in (0, 180)"),
+        ("preprocessing: {rig: {right: {yaw_deg: 400}}}", "preprocessing.rig.right.yaw_deg must lie in [-180, 180]"),
+        ("preprocessing: {rig: {front: {width: 0}}}", "preprocessing.rig.front.width and height must be >= 1"),
     ],
 )
 def test_bad_config_files_say_what_is_wrong(tmp_path, text, message_part):

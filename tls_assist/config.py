@@ -7,6 +7,7 @@ generated from these declarations (``tls-assist config --yaml`` / ``--markdown``
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -297,12 +298,29 @@ class PipelineConfig:
                               f"got {self.detection.lamp_look_rows}")
         if not 1.0 <= self.detection.lamp_look_zoom <= 4.0:
             raise ConfigError(f"detection.lamp_look_zoom must lie in [1, 4], got {self.detection.lamp_look_zoom}")
+        if self.detection.threads < 0:
+            raise ConfigError(f"detection.threads must be >= 0 (0 = the backend's choice), got {self.detection.threads}")
         pre = self.preprocessing
+        if not 0.0 <= pre.min_view_std < math.inf:
+            raise ConfigError(f"preprocessing.min_view_std must be a number >= 0 (0 = no blank check), got "
+                              f"{pre.min_view_std}")
+        for name in ("left", "front", "right"):
+            _check_camera(f"preprocessing.rig.{name}", getattr(pre.rig, name))
         if not 0.0 <= pre.dark_below <= 255.0:
             raise ConfigError(f"preprocessing.dark_below must lie in [0, 255] (0 = off), got {pre.dark_below}")
         if pre.output_height < 32 or pre.output_width < 32 or not 0 <= pre.horizon_row < pre.output_height:
             raise ConfigError("preprocessing.output_height/width must be >= 32 and horizon_row inside the panorama")
         return self
+
+
+def _check_camera(name: str, camera: CameraConfig) -> None:
+    # the warp maps divide by tan(fov / 2) and by the sizes: a bad value would fail deep inside the stitcher
+    if not 0.0 < camera.fov_deg < 180.0:
+        raise ConfigError(f"{name}.fov_deg must lie in (0, 180) degrees, got {camera.fov_deg}")
+    if not -180.0 <= camera.yaw_deg <= 180.0:
+        raise ConfigError(f"{name}.yaw_deg must lie in [-180, 180] degrees, got {camera.yaw_deg}")
+    if camera.width < 1 or camera.height < 1:
+        raise ConfigError(f"{name}.width and height must be >= 1 pixel, got {camera.width} x {camera.height}")
 
 
 def _check_keys(name: str, mapping: Mapping, expected: tuple[str, ...]) -> None:
