@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 
-from tls_assist.config import DEFAULT_MODEL
+from tls_assist.config import DEFAULT_MODEL, SIGN_CLASSIFIER
 from tls_assist.detection import Detector, OnnxDetector
 from tls_assist.errors import InputError, ModelError
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES, SIGN_CLASSES
@@ -66,6 +66,13 @@ def test_missing_and_broken_model_files(tmp_path):
     broken.write_bytes(b"\x08\x01garbage")
     with pytest.raises(ModelError, match="cannot be loaded"):
         OnnxDetector(broken, ALL)
+
+
+def test_a_crop_classifier_given_as_the_detector_is_refused_when_loaded():
+    # it has class names like a detector, but an N x classes output: it used to fail on the first frame
+    expected = r"outputs shape \[.n., 6\]; a detector outputs N x 10 x anchors .4 box values and its 6 class"
+    with pytest.raises(ModelError, match=expected):
+        OnnxDetector(SIGN_CLASSIFIER, ALL)
 
 
 def test_a_model_without_the_wanted_classes_is_refused():

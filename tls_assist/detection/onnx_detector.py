@@ -61,6 +61,17 @@ def top_rows(height: int, fraction: float) -> int:
     return height if fraction >= 1.0 else max(1, int(round(height * fraction)))
 
 
+def _check_detection_output(shape: Sequence, classes: int, path: Path) -> None:
+    """A ModelError unless ``shape`` can be a YOLO head's output, N x (4 + classes) x anchors (or its transpose):
+    another ONNX file with class names (a crop classifier, say) would otherwise load and fail on its first frame."""
+    channels = 4 + classes
+    known = [d for d in shape[1:] if isinstance(d, int)]  # an exporter may leave either side symbolic
+    if len(shape) != 3 or (len(known) == 2 and channels not in known):
+        raise ModelError(f"model {path} outputs shape {list(shape)}; a detector outputs N x {channels} x anchors "
+                         f"(4 box values and its {classes} class scores): is this a detector's ONNX export? (a crop "
+                         "classifier goes in detection.sign_classifier / light_classifier)")
+
+
 class OnnxDetector:
     """A YOLO detector on ONNX Runtime (CPU). ``thresholds`` maps class name -> confidence floor; classes absent
     from it are never reported, so one fused model can serve as the light detector and the sign detector."""
@@ -90,6 +101,7 @@ class OnnxDetector:
         h, w = model_input.shape[2:]
         self.fixed_hw = (h, w) if isinstance(h, int) and isinstance(w, int) else None
         self.model_classes = read_class_names(self.session.get_modelmeta().custom_metadata_map, self.path)
+        _check_detection_output(self.session.get_outputs()[0].shape, len(self.model_classes), self.path)
         self.class_names = [n for n in self.model_classes if n in thresholds]
         if not self.class_names:
             raise ModelError(f"model {self.path} knows none of the classes asked for ({', '.join(thresholds)}); "
