@@ -42,6 +42,10 @@ def test_readme_parameter_table_is_current():
         ({"detection.light_conf": {"red": 0.5, "yellow": 0.4, "green": 0.3, "off": 0.9}},
          lambda c: c.detection.light_conf["off"] == 0.9),
         ({"preprocessing.rig.front.fov_deg": 90}, lambda c: c.preprocessing.rig.front.fov_deg == 90.0),
+        ({"detection.light_conf.red": 0.3},
+         lambda c: c.detection.light_conf == {"red": 0.3, "yellow": 0.25, "green": 0.25, "off": 0.25}),
+        ({"lights.state_weights": {"yellow": 1.5}}, lambda c: c.lights.state_weights["yellow"] == 1.5
+         and c.lights.state_weights["red"] == 3.0),
     ],
 )
 def test_overrides(overrides, check):
@@ -74,6 +78,16 @@ def test_overrides(overrides, check):
         ("detection: {rows: 1.5}", "detection.rows must lie in (0, 1]"),
         ("lights: {relevance: [", "not valid YAML"),
         ("detection: {threads: -1}", "detection.threads must be >= 0"),
+        ("detection: {light_conf: {purple: 0.3}}", "detection.light_conf has no key purple: its keys are red, yellow"),
+        ("detection: {light_conf: {off: 0.3}}", "has no key False: its keys are red, yellow, green, off (YAML reads an"),
+        ("lights: {buffer_size: .inf}", "'lights.buffer_size' must be of type int, got inf"),
+        ("signs: {min_height_px: -5}", "signs.min_height_px must be a number >= 0"),
+        ("signs: {min_height_px: .nan}", "signs.min_height_px must be a number >= 0"),
+        ("signs: {duplicate_iou: 7}", "signs.duplicate_iou must lie in (0, 1]"),
+        ("lights: {state_weights: {red: -100, yellow: 1, green: 2, 'off': 0, none: 0}}",
+         "lights.state_weights.red must be a number >= 0"),
+        ("lights: {state_weights: {red: .nan, yellow: 1, green: 2, 'off': 0, none: 0}}",
+         "lights.state_weights.red must be a number >= 0"),
         ("preprocessing: {min_view_std: .nan}", "min_view_std must be a number >= 0"),
         ("preprocessing: {min_view_std: -1}", "min_view_std must be a number >= 0"),
         ("preprocessing: {rig: {front: {fov_deg: 0}}}", "preprocessing.rig.front.fov_deg must lie in (0, 180)"),
@@ -88,6 +102,21 @@ def test_bad_config_files_say_what_is_wrong(tmp_path, text, message_part):
     with pytest.raises(ConfigError, match=None) as info:
         load_config(path)
     assert message_part in str(info.value)
+
+
+def test_a_config_file_that_is_no_text_says_so(tmp_path):
+    path = tmp_path / "model.yaml"
+    path.write_bytes(b"\xff\xfe\x00binary")
+    with pytest.raises(ConfigError, match="model.yaml is not UTF-8 text .byte 0.: is it a YAML file"):
+        load_config(path)
+
+
+def test_a_yaml_error_names_the_file(tmp_path):
+    path = tmp_path / "mine.yaml"
+    path.write_text("lights: {relevance: [\n")
+    with pytest.raises(ConfigError, match=r"in .*mine\.yaml, line 2") as info:
+        load_config(path)
+    assert "<unicode string>" not in str(info.value)
 
 
 def test_missing_config_file(tmp_path):

@@ -270,6 +270,14 @@ class PipelineConfig:
         _check_keys("detection.sign_conf", self.detection.sign_conf, ("stop", "yield", "speed_30", "speed_60", "speed_90"))
         _check_permutation("lights.priority", self.lights.priority, ("red", "yellow", "green", "off"))
         _check_permutation("signs.priority", self.signs.priority, ("stop", "yield", "speed_30", "speed_60", "speed_90"))
+        for state, weight in self.lights.state_weights.items():
+            if not 0.0 <= weight < math.inf:
+                raise ConfigError(f"lights.state_weights.{state} must be a number >= 0, got {weight}")
+        if not 0.0 <= self.signs.min_height_px < math.inf:
+            raise ConfigError(f"signs.min_height_px must be a number >= 0 (0 = keep every sign), got "
+                              f"{self.signs.min_height_px}")
+        if not 0.0 < self.signs.duplicate_iou <= 1.0:
+            raise ConfigError(f"signs.duplicate_iou must lie in (0, 1], got {self.signs.duplicate_iou}")
         for key, value in (*self.detection.light_conf.items(), *self.detection.sign_conf.items()):
             if not 0.0 <= float(value) <= 1.0:
                 raise ConfigError(f"confidence threshold for {key} must lie in [0, 1], got {value}")
@@ -325,7 +333,9 @@ def _check_camera(name: str, camera: CameraConfig) -> None:
 
 def _check_keys(name: str, mapping: Mapping, expected: tuple[str, ...]) -> None:
     if set(mapping) != set(expected):
-        raise ConfigError(f"{name} must have exactly the keys {', '.join(expected)}, got {', '.join(map(str, mapping))}")
+        unknown = [str(k) for k in mapping if k not in expected]
+        raise ConfigError(f"{name} has no key {', '.join(unknown)}: its keys are {', '.join(expected)}"
+                          + (" (YAML reads an unquoted off as false: quote it, 'off')" if "False" in unknown else ""))
 
 
 def _check_permutation(name: str, values: list, expected: tuple[str, ...]) -> None:
@@ -353,7 +363,9 @@ def _merge(obj: Any, data: Mapping[str, Any], prefix: str) -> None:
         if dataclasses.is_dataclass(current):
             _merge(current, value, name + ".")
             continue
-        setattr(obj, key, _coerce(name, value, hints[key], fields[key].metadata.get("choices")))
+        out = _coerce(name, value, hints[key], fields[key].metadata.get("choices"))
+        # a mapping updates the one it replaces: `--set detection.light_conf.red=0.3` changes red alone
+        setattr(obj, key, {**current, **out} if isinstance(out, dict) else out)
 
 
 def _coerce(name: str, value: Any, hint: Any, choices: tuple | None) -> Any:
@@ -384,7 +396,7 @@ def _coerce(name: str, value: Any, hint: Any, choices: tuple | None) -> Any:
             out = [str(v) for v in value]
         else:  # pragma: no cover - every declared hint is handled above
             out = value
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: int(.inf)
         # YAML 1.1 reads an unquoted yes / no / on / off as a boolean
         quote = " (YAML reads an unquoted on / off / yes / no as true or false: quote the word)" \
             if hint is str and isinstance(value, bool) else ""
@@ -403,10 +415,14 @@ def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | N
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"config file {path} is not UTF-8 text (byte {exc.start}): is it a YAML file? "
+                              "(`tls-assist config --yaml` prints one to start from)") from None
         try:
             data = yaml.safe_load(text)
         except yaml.YAMLError as exc:
-            raise ConfigError(f"config file {path} is not valid YAML: {exc}") from None
+            raise ConfigError(f"config file {path} is not valid YAML: {exc}".replace('"<unicode string>"', str(path))
+                              ) from None
         _merge(config, data or {}, "")
     for dotted, value in (overrides or {}).items():
         *parents, leaf = dotted.split(".")
