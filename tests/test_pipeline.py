@@ -104,6 +104,36 @@ def test_bad_frame_gives_an_error_and_keeps_the_history():
     assert pipeline.step(FRAME).light == "red"
 
 
+class FailingOnce(ScriptedDetector):
+    """The script's detections, but the second call raises (or returns what is no detection)."""
+
+    def __init__(self, script, fault):
+        super().__init__(script)
+        self.fault = fault
+
+    def detect(self, image):
+        found = super().detect(image)
+        if self.calls == 2:
+            if isinstance(self.fault, Exception):
+                raise self.fault
+            return self.fault
+        return found
+
+
+@pytest.mark.parametrize("fault, message_part", [
+    (RuntimeError("session lost"), "detection failed on this frame (RuntimeError: session lost)"),
+    ([{"cls": "red"}], "detection failed on this frame (AttributeError"),
+])
+def test_a_detector_fault_costs_its_frame_and_keeps_the_history(fault, message_part):
+    detector = FailingOnce([[at("red", 0)], [at("red", 0)], [], []], fault)
+    pipeline = Pipeline(load_config(), detectors={"lights": detector, "signs": detector})
+    assert pipeline.step(FRAME).light == "red"
+    failed = pipeline.step(FRAME)
+    assert message_part in failed.error and failed.frame == 1 and failed.light == "none"
+    # the validator still remembers the red of frame 0 (buffer: red, none)
+    assert pipeline.step(FRAME).light == "red"
+
+
 def test_reset_starts_a_new_route():
     pipeline, _ = make([[at("red", 0)], []])
     pipeline.step(FRAME)

@@ -6,6 +6,7 @@ The core knows nothing of CARLA or of any agent: it takes frames (numpy arrays) 
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -162,10 +163,16 @@ class Pipeline:
         except TlsAssistError as exc:
             return FrameResult(frame=frame, source=source, error=str(exc), timings_ms=clock.timings)
         clock.lap("preprocess")
-        detections, changes = self._detect(prepared.image, self.detectors_for(prepared.view), clock)
-        # decide on what the record holds, so that `tls-assist replay` reproduces every decision (a 9.96 px sign
-        # recorded as 10.0 px would pass the height filter on replay only)
-        detections = [d.recorded() for d in detections]
+        try:
+            detections, changes = self._detect(prepared.image, self.detectors_for(prepared.view), clock)
+            # decide on what the record holds, so that `tls-assist replay` reproduces every decision (a 9.96 px
+            # sign recorded as 10.0 px would pass the height filter on replay only)
+            detections = [d.recorded() for d in detections]
+        except Exception as exc:  # noqa: BLE001 - any detector may be injected; its fault must not stop the loop
+            error = (f"detection failed on this frame ({type(exc).__name__}: {exc}); the light and sign history is "
+                     "kept, the next frame is tried afresh")
+            return FrameResult(frame=frame, source=source, error=error, view=prepared.view,
+                               image_size=prepared.size, timings_ms=clock.timings)
         reasons = [f"preprocessing: {r}" for r in prepared.reasons]
         reasons += [f"detection: {note}" for note in changes]
         result = self._decide(frame, source, detections, prepared.size, prepared.view, reasons, clock)
@@ -244,8 +251,8 @@ def parse_replay_record(data: Any) -> tuple[list[Detection], tuple[int, int]]:
             raise InputError(f"replay record lacks {key!r} (needs 'detections' and 'image_size' [height, width])")
     size = data["image_size"]
     if (not isinstance(size, list) or len(size) != 2
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in size)):
-        raise InputError(f"image_size must be [height, width] with positive numbers, got {size!r}")
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf for v in size)):
+        raise InputError(f"image_size must be [height, width] with positive finite numbers, got {size!r}")
     if not isinstance(data["detections"], list):
         raise InputError(f"detections must be a list, got {type(data['detections']).__name__}")
     return [Detection.from_dict(d) for d in data["detections"]], (int(size[0]), int(size[1]))
