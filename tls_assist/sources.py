@@ -33,17 +33,23 @@ def check_input(path: str | Path) -> None:
     if not path.exists():
         raise InputError(f"input {path} does not exist")
     if path.is_dir():
-        if not any(p.suffix.lower() in IMAGE_SUFFIXES | VIDEO_SUFFIXES for p in path.iterdir()):
+        if not frame_files(path):
             raise InputError(f"folder {path} holds no image or video files ({', '.join(sorted(IMAGE_SUFFIXES))})")
     elif path.suffix.lower() not in IMAGE_SUFFIXES | VIDEO_SUFFIXES:
         raise InputError(f"input {path} is neither an image ({', '.join(sorted(IMAGE_SUFFIXES))}) nor a video "
                          f"({', '.join(sorted(VIDEO_SUFFIXES))})")
 
 
+def frame_files(folder: Path) -> list[Path]:
+    """The image and video files of a folder, sorted by name (a subfolder named like one is no frame); [] for
+    anything that is not a folder."""
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES | VIDEO_SUFFIXES and p.is_file())
+
+
 def _expand(path: Path) -> list[Path]:
-    if path.is_dir():
-        return sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES | VIDEO_SUFFIXES)
-    return [path]
+    return frame_files(path) if path.is_dir() else [path]
 
 
 def read_image(path: Path) -> Frame:

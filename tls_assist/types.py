@@ -36,6 +36,8 @@ NONE = "none"
 VIEW_SINGLE = "single"
 VIEW_STITCHED = "stitched"
 VIEW_FALLBACK = "fallback"
+#: what a result's ``view`` can be
+VIEWS = (VIEW_SINGLE, VIEW_STITCHED, VIEW_FALLBACK)
 
 
 @dataclass(frozen=True)

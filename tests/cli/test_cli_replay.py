@@ -86,6 +86,39 @@ def test_bad_lines_become_error_records_and_the_run_goes_on(tmp_path, capsys):
     assert "3 line(s) failed" in err
 
 
+@pytest.mark.parametrize("line, message_part", [
+    (b'\xff\xfe{"detections": []}', "line 1 is not UTF-8 text"),
+    (b'{"detections": [], "image_size": [1e400, 200]}', "positive finite numbers"),
+    (b'{"detections": [], "image_size": [380, 640], "view": 5}', "view must be one of single, stitched, fallback"),
+    (b'{"detections": [], "image_size": [380, 640], "view": "bogus"}', "view must be one of"),
+])
+def test_a_bad_line_costs_its_line_not_the_file(tmp_path, capsys, line, message_part):
+    good = json.dumps({"detections": [light("red")], "image_size": [380, 640]}).encode()
+    path = tmp_path / "d.jsonl"
+    path.write_bytes(line + b"\n" + good + b"\n")
+    code, records, err = run(capsys, "replay", str(path))
+    assert code == 1 and "Traceback" not in err
+    assert message_part in records[0]["error"]
+    assert records[1]["light"] == "red"
+
+
+@pytest.mark.parametrize("text", ["", "\n\n  \n"])
+def test_a_file_without_records_is_a_usage_error(tmp_path, capsys, text):
+    path = tmp_path / "empty.jsonl"
+    path.write_text(text)
+    code, records, err = run(capsys, "replay", str(path))
+    assert code == 2 and records == []
+    assert "holds no records" in err
+
+
+def test_out_naming_the_input_is_refused_and_the_input_kept(tmp_path, capsys):
+    path = write_jsonl(tmp_path / "d.jsonl", [{"detections": [light("red")], "image_size": [380, 640]}])
+    before = path.read_bytes()
+    code, _, err = run(capsys, "replay", str(path), "--out", str(tmp_path / "." / "d.jsonl"))
+    assert code == 2 and "is one of the inputs and would be overwritten" in err
+    assert path.read_bytes() == before
+
+
 @pytest.mark.parametrize(
     "argv, message_part",
     [

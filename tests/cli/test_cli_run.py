@@ -157,6 +157,49 @@ def test_usage_errors(tmp_path, capsys, argv, message_part):
     assert "Traceback" not in err
 
 
+@pytest.mark.parametrize("option, target", [
+    ("--out", "frames/a.jpg"),
+    ("--out", "a.jpg"),
+    ("--save-vis", "frames"),
+])
+def test_an_output_that_is_an_input_is_refused_and_the_input_kept(tmp_path, capsys, example_frames, option,
+                                                                   target):
+    (tmp_path / "frames").mkdir()
+    for folder in (tmp_path, tmp_path / "frames"):
+        shutil.copy(example_frames[0], folder / "a.jpg")
+    before = (tmp_path / "a.jpg").read_bytes()
+    source = tmp_path / ("a.jpg" if target == "a.jpg" else "frames")
+    code = main(["run", str(source), option, str(tmp_path / target), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "is one of the inputs and would be overwritten" in err
+    assert (tmp_path / "a.jpg").read_bytes() == before == (tmp_path / "frames" / "a.jpg").read_bytes()
+
+
+def test_a_subfolder_named_like_an_image_is_no_frame(tmp_path, capsys, example_frames):
+    shutil.copy(example_frames[0], tmp_path / "a.jpg")
+    (tmp_path / "b.jpg").mkdir()
+    code, records, err = run(capsys, "run", tmp_path)
+    assert code == 0 and [Path(r["source"]).name for r in records] == ["a.jpg"]
+
+
+def test_a_failed_write_is_one_line_and_keeps_what_was_written(capsys, example_frames):
+    code = main(["run", str(example_frames[0]), "--out", "/dev/full", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "cannot write the output: No space left on device" in err and "Traceback" not in err
+
+
+def test_a_closed_pipe_stops_the_run_quietly(example_frames):
+    import subprocess
+    import sys
+
+    head = subprocess.run(f"{sys.executable} -m tls_assist.cli.main run examples/carla --no-progress | head -1",
+                          shell=True, capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).resolve().parents[2])
+    assert json.loads(head.stdout)["frame"] == 0
+    assert "Traceback" not in head.stderr and "BrokenPipeError" not in head.stderr
+
+
 def test_bgra_and_rgb_frames_give_the_same_result(example_frames):
     """The API accepts CARLA's BGRA buffers with an explicit colour order."""
     from tls_assist import Pipeline

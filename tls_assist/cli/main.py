@@ -4,12 +4,15 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Callable, Sequence
 
 from tls_assist.errors import TlsAssistError
 
 EXIT_OK, EXIT_FRAME_ERRORS, EXIT_USAGE = 0, 1, 2
+#: a shell's status for a command stopped by SIGPIPE (128 + 13)
+EXIT_BROKEN_PIPE = 141
 
 
 def add_pipeline_options(parser: argparse.ArgumentParser) -> None:
@@ -23,7 +26,8 @@ def add_pipeline_options(parser: argparse.ArgumentParser) -> None:
     only.add_argument("--tsr-only", action="store_true", help="lights.enabled=false: traffic signs only")
     group.add_argument("--phrases", choices=["paper", "lmdrive"], help="messages.phrases: which phrase bank")
     group.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                       help="any config key, e.g. --set signs.min_height_px=12 (repeatable; value read as YAML)")
+                       help="any config key, e.g. --set signs.min_height_px=12, or one key of a mapping, e.g. --set "
+                            "detection.light_conf.red=0.3 (repeatable; value read as YAML)")
 
 
 def pipeline_overrides(args: argparse.Namespace) -> dict:
@@ -91,12 +95,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_USAGE
         return EXIT_OK if argv else EXIT_USAGE
     try:
-        return _handler(argv[0])(argv[1:])
+        status = _handler(argv[0])(argv[1:])
+        sys.stdout.flush()  # here, where a failed write can still be reported, not at interpreter exit
+        return status
     except SystemExit as exc:  # argparse: --help (0) or a usage error it already printed (2)
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     except TlsAssistError as exc:
         print(f"tls-assist {argv[0]}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:
+        # the reader went away (`tls-assist run ... | head`): stop quietly, as Unix tools do, and keep Python from
+        # complaining again when it flushes stdout at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+    except OSError as exc:  # a write that failed: disk full, a device, a folder that went away
+        where = f" {exc.filename}" if exc.filename else " the output"
+        print(f"tls-assist {argv[0]}: error: cannot write{where}: {exc.strerror or exc}; what was written before "
+              "is kept", file=sys.stderr)
+        return EXIT_FRAME_ERRORS
     except KeyboardInterrupt:
         print("tls-assist: interrupted", file=sys.stderr)
         return 130

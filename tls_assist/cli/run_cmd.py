@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import sys
 from pathlib import Path
 from typing import IO, Iterator, Sequence
@@ -13,7 +14,17 @@ from tls_assist.cli.main import EXIT_FRAME_ERRORS, EXIT_OK, EXIT_USAGE, add_pipe
 from tls_assist.config import load_config
 from tls_assist.errors import InputError, TlsAssistError
 from tls_assist.pipeline import Pipeline, parse_replay_record
-from tls_assist.types import VIEW_SINGLE, FrameResult
+from tls_assist.types import VIEW_SINGLE, VIEWS, FrameResult
+
+
+def refuse_overwriting(outputs: dict[str, str | None], inputs: Sequence[Path]) -> None:
+    """InputError when an output option names one of the ``inputs`` (files, or the frames of a folder): the run
+    would overwrite what it reads."""
+    read = {p.resolve() for p in inputs}
+    for option, path in outputs.items():
+        if path is not None and Path(path).resolve() in read:
+            raise InputError(f"{option} {path} is one of the inputs and would be overwritten: write the output "
+                             "somewhere else")
 
 
 @contextlib.contextmanager
@@ -67,6 +78,9 @@ def run_main(argv: Sequence[str]) -> int:
 
     for path in args.inputs or multi:
         sources.check_input(path)
+    inputs = [Path(p) for p in args.inputs or multi]
+    refuse_overwriting({"--out": args.out, "--save-vis": args.save_vis},
+                       inputs + [f for p in inputs for f in sources.frame_files(p)])
     overrides = pipeline_overrides(args)
     overrides["preprocessing.colour_order"] = "bgr"  # frames come from OpenCV's decoders
     pipeline = Pipeline(load_config(args.config, overrides))
@@ -113,6 +127,8 @@ def _vis_dir(path: str | None) -> Path | None:
         target.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"cannot create --save-vis folder {target}: {exc.strerror}") from None
+    if not os.access(target, os.W_OK):
+        raise InputError(f"--save-vis folder {target} is not writable: give a folder you can write to")
     return target
 
 
@@ -122,7 +138,10 @@ def _save_vis(folder: Path, result: FrameResult) -> None:
     from tls_assist.visualize import annotate
 
     stem = Path(result.source.split("#")[0]).stem or "frame"
-    cv2.imwrite(str(folder / f"{result.frame:06d}_{stem}.jpg"), annotate(result.image, result))
+    target = folder / f"{result.frame:06d}_{stem}.jpg"
+    if not cv2.imwrite(str(target), annotate(result.image, result)):
+        raise InputError(f"cannot write annotated frame {target} (--save-vis): is the disk full or the folder gone? "
+                         "The JSON lines so far are written")
 
 
 def replay_main(argv: Sequence[str]) -> int:
@@ -136,31 +155,40 @@ def replay_main(argv: Sequence[str]) -> int:
     add_pipeline_options(parser)
     args = parser.parse_args(argv)
 
+    if args.file != "-":
+        refuse_overwriting({"--out": args.out}, [Path(args.file)])
     pipeline = Pipeline(load_config(args.config, pipeline_overrides(args)), load_detectors=False)
     if args.file == "-":
-        lines: IO[str] = sys.stdin
+        lines: IO[bytes] = sys.stdin.buffer
     else:
         try:
-            lines = open(args.file, encoding="utf-8")
+            lines = open(args.file, "rb")  # decoded line by line: one bad byte costs its line, not the file
         except OSError as exc:
             print(f"tls-assist replay: error: cannot read {args.file}: {exc.strerror}", file=sys.stderr)
             return EXIT_USAGE
-    failures = 0
+    failures = records = 0
     with lines, _output(args.out) as out:
-        for number, line in enumerate(lines, start=1):
-            if not line.strip():
+        for number, raw in enumerate(lines, start=1):
+            if not raw.strip():
                 continue
-            result = _replay_line(pipeline, line, number)
+            result = _replay_line(pipeline, raw, number)
+            records += 1
             failures += result.error is not None
             _emit(out, result)
+    if not records:
+        print(f"tls-assist replay: error: {args.file} holds no records (one JSON object per line, as `tls-assist "
+              "run` writes)", file=sys.stderr)
+        return EXIT_USAGE
     if failures:
         print(f"tls-assist replay: {failures} line(s) failed; see the 'error' field of their records", file=sys.stderr)
     return EXIT_FRAME_ERRORS if failures else EXIT_OK
 
 
-def _replay_line(pipeline: Pipeline, line: str, number: int) -> FrameResult:
+def _replay_line(pipeline: Pipeline, raw: bytes, number: int) -> FrameResult:
     try:
-        data = json.loads(line)
+        data = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        data, error = None, f"line {number} is not UTF-8 text (byte {exc.start}): is this a JSON lines file?"
     except json.JSONDecodeError as exc:
         data, error = None, f"line {number} is not valid JSON: {exc.msg} at column {exc.colno}"
     else:
@@ -169,7 +197,9 @@ def _replay_line(pipeline: Pipeline, line: str, number: int) -> FrameResult:
     if error is None:
         try:
             detections, size = parse_replay_record(data)
-            view = str(data.get("view") or VIEW_SINGLE)
+            view = data.get("view") or VIEW_SINGLE
+            if view not in VIEWS:
+                raise InputError(f"view must be one of {', '.join(VIEWS)}, got {view!r}")
             return pipeline.decide(detections, size, view=view, source=source)
         except TlsAssistError as exc:
             error = f"line {number}: {exc}"
