@@ -184,6 +184,17 @@ def test_output_file(tmp_path):
     assert target.read_text().startswith("# Leaderboard results")
 
 
+@pytest.mark.parametrize("flag", ["--tiny", "--baseline-tiny"])
+def test_an_output_file_that_is_a_results_file_is_refused_and_kept(tmp_path, flag):
+    victim = tmp_path / "results.json"
+    victim.write_bytes(Path(fx("method_tiny_r1")[0]).read_bytes())
+    before = victim.read_bytes()
+    code, out, err = run(["--tiny", *fx("method_tiny_r2"), flag, str(victim), "-o", str(victim)])
+    assert code == 2 and out == ""
+    assert "--output" in err and "is one of the inputs and would be overwritten" in err
+    assert victim.read_bytes() == before
+
+
 def test_per_route_markdown_json_csv():
     code, out, _ = run(METHOD + ["--per-route"])
     assert code == 0

@@ -6,9 +6,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from pathlib import Path
 from typing import Callable, Sequence
 
-from tls_assist.errors import TlsAssistError
+from tls_assist.errors import InputError, TlsAssistError
 
 EXIT_OK, EXIT_FRAME_ERRORS, EXIT_USAGE = 0, 1, 2
 #: a shell's status for a command stopped by SIGPIPE (128 + 13)
@@ -55,6 +56,16 @@ def pipeline_overrides(args: argparse.Namespace) -> dict:
     if args.phrases:
         overrides["messages.phrases"] = args.phrases
     return overrides
+
+
+def refuse_overwriting(outputs: dict[str, str | None], inputs: Sequence[Path]) -> None:
+    """InputError when an output option (its name -> the path given, or None) names one of the ``inputs`` (files,
+    or the frames of a folder): the command would overwrite what it reads."""
+    read = {Path(p).resolve() for p in inputs}
+    for option, path in outputs.items():
+        if path is not None and Path(path).resolve() in read:
+            raise InputError(f"{option} {path} is one of the inputs and would be overwritten: write the output "
+                             "somewhere else")
 
 
 # command -> (module:function taking argv and returning the exit status, one-line help); imported on use only,

@@ -10,21 +10,12 @@ import sys
 from pathlib import Path
 from typing import IO, Iterator, Sequence
 
-from tls_assist.cli.main import EXIT_FRAME_ERRORS, EXIT_OK, EXIT_USAGE, add_pipeline_options, pipeline_overrides
+from tls_assist.cli.main import (EXIT_FRAME_ERRORS, EXIT_OK, EXIT_USAGE, add_pipeline_options, pipeline_overrides,
+                                 refuse_overwriting)
 from tls_assist.config import load_config
 from tls_assist.errors import InputError, TlsAssistError
 from tls_assist.pipeline import Pipeline, parse_replay_record
 from tls_assist.types import VIEW_SINGLE, VIEWS, FrameResult
-
-
-def refuse_overwriting(outputs: dict[str, str | None], inputs: Sequence[Path]) -> None:
-    """InputError when an output option names one of the ``inputs`` (files, or the frames of a folder): the run
-    would overwrite what it reads."""
-    read = {p.resolve() for p in inputs}
-    for option, path in outputs.items():
-        if path is not None and Path(path).resolve() in read:
-            raise InputError(f"{option} {path} is one of the inputs and would be overwritten: write the output "
-                             "somewhere else")
 
 
 @contextlib.contextmanager

@@ -29,6 +29,8 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
+from tls_assist.cli.main import refuse_overwriting
+from tls_assist.errors import InputError
 from tls_assist.report.results import Problem, ResultsFile, load_results
 from tls_assist.report.tables import (
     OVERALL_MODES,
@@ -97,6 +99,12 @@ def main(argv: list[str] | None = None, *, stdout: TextIO | None = None, stderr:
         return 2
     if args.decimals < 0:
         print(f"{PROG}: error: --decimals must be >= 0", file=stderr)
+        return 2
+    try:
+        refuse_overwriting({"--output": args.output}, [p for group in (method_paths, baseline_paths)
+                                                       for paths in group.values() for p in paths])
+    except InputError as exc:
+        print(f"{PROG}: error: {exc}", file=stderr)
         return 2
 
     method_files = {t: _load(p) for t, p in method_paths.items()}
