@@ -144,6 +144,8 @@ def test_multi_view_is_stitched_and_falls_back_when_a_view_runs_out(tmp_path, ca
         (["run", "examples/carla", "--set", "detection.light_model=BROKEN"], "cannot be loaded by onnxruntime"),
         (["run", "--front", "examples/carla"], "needs all of --left, --front and --right"),
         (["run"], "no input"),
+        (["run", "examples/carla", "--out", "/nonexistent/dir/r.jsonl"], "No such file or directory; create its folder"),
+        (["run", "examples/carla", "--set", "detection.light_model=examples"], "examples is a folder, not an ONNX file"),
     ],
 )
 def test_usage_errors(tmp_path, capsys, argv, message_part):

@@ -89,6 +89,8 @@ def test_a_box_mostly_inside_a_more_confident_one_of_its_class_is_that_object(se
 def test_missing_or_foreign_classifier_files_are_model_errors(tmp_path):
     with pytest.raises(ModelError, match="not found"):
         CropClassifier(tmp_path / "none.onnx")
+    with pytest.raises(ModelError, match="is a folder, not an ONNX file"):
+        CropClassifier(tmp_path)
     broken = tmp_path / "broken.onnx"
     broken.write_bytes(b"not onnx")
     with pytest.raises(ModelError, match="cannot be loaded"):

@@ -62,6 +62,8 @@ def test_bad_images(detector, image, message_part):
 def test_missing_and_broken_model_files(tmp_path):
     with pytest.raises(ModelError, match="not found"):
         OnnxDetector(tmp_path / "missing.onnx", ALL)
+    with pytest.raises(ModelError, match="is a folder, not an ONNX file"):
+        OnnxDetector(tmp_path, ALL)
     broken = tmp_path / "broken.onnx"
     broken.write_bytes(b"\x08\x01garbage")
     with pytest.raises(ModelError, match="cannot be loaded"):

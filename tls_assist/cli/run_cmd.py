@@ -26,7 +26,8 @@ def _output(path: str | None) -> Iterator[IO[str]]:
     try:
         handle = open(path, "w", encoding="utf-8")
     except OSError as exc:
-        raise InputError(f"cannot write --out file {path}: {exc.strerror}") from None
+        hint = "; create its folder first" if not Path(path).parent.exists() else ""
+        raise InputError(f"cannot write --out file {path}: {exc.strerror}{hint}") from None
     with handle:
         yield handle
 

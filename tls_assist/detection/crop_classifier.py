@@ -47,12 +47,13 @@ class CropClassifier:
     """An ONNX image classifier over crops: input (N, 3, S, S) RGB in [0, 1], output (N, K) probabilities."""
 
     def __init__(self, model_path: str | Path) -> None:
-        from tls_assist.detection.onnx_detector import open_session
+        from tls_assist.detection.onnx_detector import not_a_file, open_session
 
         self.path = Path(model_path)
         if not self.path.is_file():
-            raise ModelError(f"crop classifier {self.path} not found; point detection.sign_classifier at an ONNX "
-                             "file, set it to none, or reinstall tls-assist to restore the shipped one")
+            raise ModelError(f"crop classifier {self.path} {not_a_file(self.path)}; point "
+                             "detection.sign_classifier / light_classifier at an ONNX file, set it to none, or "
+                             "reinstall tls-assist to restore the shipped one")
         # one thread, no pool: a few crops need no parallelism, and a pool's spinning threads would steal the
         # cores from the detector's session right after each call (measured: the detector 55 -> 80 ms)
         self.session = open_session(self.path, 1, ["CPUExecutionProvider"], "crop classifier")
@@ -93,8 +94,9 @@ class TwoStageDetector:
         self.classifiers = list(classifiers)
         families = [c.family for c in self.classifiers]
         if sum(map(len, families)) != len(frozenset().union(*families)):
-            raise ModelError("two crop classifiers decide between the same classes: "
-                             + ", ".join(str(c.path) for c in self.classifiers))
+            raise ModelError("two crop classifiers decide between the same classes ("
+                             + ", ".join(str(c.path) for c in self.classifiers) + "): give "
+                             "detection.sign_classifier a sign classifier and light_classifier a light classifier")
         self.nms_iou = nms_iou
         self.class_names = detector.class_names
         self._floor = {c: float(thresholds.get(c, math.inf)) for f in families for c in f}

@@ -29,6 +29,11 @@ def read_class_names(metadata: Mapping[str, str], path: Path) -> list[str]:
     return [str(n) for n in names]
 
 
+def not_a_file(path: Path) -> str:
+    """Why ``path`` cannot be read as a model file: what it is instead."""
+    return "is a folder, not an ONNX file" if path.is_dir() else "not found"
+
+
 def open_session(source: Path | bytes, threads: int, providers: list[str], what: str, optimise_graph: bool = True,
                  profile_dir: str | Path | None = None):
     """An onnxruntime session of a model file (or serialised model), quiet, with ``threads`` intra-op threads (0 =
@@ -86,8 +91,8 @@ class OnnxDetector:
 
         self.path = Path(model_path)
         if not self.path.is_file():
-            raise ModelError(f"model file {self.path} not found; point detection.light_model / sign_model at an "
-                             "ONNX file, or reinstall tls-assist to restore the shipped model")
+            raise ModelError(f"model file {self.path} {not_a_file(self.path)}; point detection.light_model / "
+                             "sign_model at an ONNX file, or reinstall tls-assist to restore the shipped model")
         available = ort.get_available_providers()
         if provider not in available:
             raise ModelError(f"onnxruntime provider {provider!r} is not available here; available: "

@@ -99,7 +99,8 @@ class Preprocessor:
         std = view_std(rgb)
         if std < self.config.min_view_std:
             raise InputError(
-                f"front view is blank (std {std:.1f} < {self.config.min_view_std}): nothing to fall back to"
+                f"front view is blank (std {std:.1f} < {self.config.min_view_std}): nothing to fall back to; a black "
+                "or frozen camera? (preprocessing.min_view_std sets what counts as blank)"
             )
         return rgb
 
