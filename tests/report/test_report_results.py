@@ -142,3 +142,22 @@ def test_inconsistent_score_composed_warns_and_uses_rc_times_is():
     # an older leaderboard without vehicle_blocked: counted as 0, said once
     assert any("lack 'infractions.vehicle_blocked'" in m for m in messages)
     assert f.records[0].count("blocked") == 0
+
+
+def _record(route_id="RouteScenario_5", index=0, length=100.0):
+    return {"route_id": route_id, "index": index, "status": "Completed", "meta": {"route_length": length},
+            "scores": {"score_route": 100.0, "score_penalty": 1.0, "score_composed": 100.0},
+            "infractions": {k: [] for k in ("collisions_pedestrian", "collisions_vehicle", "collisions_layout",
+                                            "red_light", "stop_infraction", "outside_route_lanes", "route_dev",
+                                            "route_timeout", "vehicle_blocked")}}
+
+
+@pytest.mark.parametrize("records, fragment, length", [
+    ([_record(length=-4500.0)], "'meta.route_length' is -4500 m, below 0; this route's km driven are left out", None),
+    ([_record(), _record()], "route RouteScenario_5 (index 0) has 2 records in this file", 100.0),
+])
+def test_implausible_records_are_counted_with_a_warning(records, fragment, length):
+    f = parse_results({"_checkpoint": {"progress": [len(records), len(records)], "records": records}}, "x.json")
+    assert f.ok and len(f.records) == len(records)
+    assert any("x.json: warning:" in str(p) and fragment in str(p) for p in f.problems)
+    assert f.records[0].route_length_m == length

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -239,6 +240,11 @@ def parse_results(data: Any, path: str = "<results>") -> ResultsFile:
             result.records.append(record)
     for key, n in missing_lists.items():
         result._add(f"{n} record(s) lack 'infractions.{key}' (counted as 0)", "warning")
+    repeated = Counter((r.route_id, r.index) for r in result.records)
+    for (route_id, index), n in repeated.items():
+        if n > 1:
+            result._add(f"route {route_id} (index {index}) has {n} records in this file (two runs merged into one "
+                        "file?); each is counted as a route", "warning")
     if not result.ok:
         result.records = []
         return result
@@ -307,6 +313,11 @@ def _parse_record(raw: Any, position: int, result: ResultsFile, missing_lists: d
 
     meta = raw.get("meta") if isinstance(raw.get("meta"), dict) else {}
     index = raw.get("index")
+    length = _optional_number(meta.get("route_length"))
+    if length is not None and length < 0:
+        result._add(f"{label} 'meta.route_length' is {length:g} m, below 0; this route's km driven are left out",
+                    "warning")
+        length = None
     return RouteRecord(
         route_id=str(route_id),
         index=index if isinstance(index, int) and not isinstance(index, bool) else None,
@@ -315,7 +326,7 @@ def _parse_record(raw: Any, position: int, result: ResultsFile, missing_lists: d
         is_factor=is_factor,
         ds=ds,
         score_composed=composed,
-        route_length_m=_optional_number(meta.get("route_length")),
+        route_length_m=length,
         duration_game_s=_optional_number(meta.get("duration_game")),
         duration_system_s=_optional_number(meta.get("duration_system")),
         infractions=infractions,
