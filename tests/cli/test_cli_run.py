@@ -126,10 +126,11 @@ def _three_views(example_frames, folder, count=3, drop_right_after=None):
 
 def test_multi_view_is_stitched_and_falls_back_when_a_view_runs_out(tmp_path, capsys, example_frames):
     _three_views(example_frames, tmp_path, count=3, drop_right_after=2)
-    code, records, _ = run(capsys, "run", "--left", tmp_path / "left", "--front", tmp_path / "front",
-                           "--right", tmp_path / "right")
+    code, records, err = run(capsys, "run", "--left", tmp_path / "left", "--front", tmp_path / "front",
+                             "--right", tmp_path / "right")
     assert code == 0
     assert [r["view"] for r in records] == ["stitched", "stitched", "fallback"]
+    assert "1 frame(s) were not stitched and fell back to the front view (the first: preprocessing: right" in err
     assert records[0]["image_size"] == [720, 1280]
     assert records[2]["image_size"] == [900, 1200]  # the front view itself
     assert any("right" in reason for reason in records[2]["reasons"])

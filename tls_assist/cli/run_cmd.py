@@ -15,7 +15,7 @@ from tls_assist.cli.main import (EXIT_FRAME_ERRORS, EXIT_OK, EXIT_USAGE, add_pip
 from tls_assist.config import load_config
 from tls_assist.errors import InputError, TlsAssistError
 from tls_assist.pipeline import Pipeline, parse_replay_record
-from tls_assist.types import VIEW_SINGLE, VIEWS, FrameResult
+from tls_assist.types import VIEW_FALLBACK, VIEW_SINGLE, VIEWS, FrameResult
 
 
 @contextlib.contextmanager
@@ -85,15 +85,22 @@ def run_main(argv: Sequence[str]) -> int:
         ticks = sources.iter_multi_view(args.left, args.front, args.right)
         total = sources.count_frames([args.front])
 
-    failures = 0
+    failures = fallbacks = 0
+    first_fallback = ""
     with _output(args.out) as out, _progress(total, not args.no_progress) as bar:
         for front, left, right in ticks:
             result = _step(pipeline, front, left, right)
             failures += result.error is not None
+            if result.view == VIEW_FALLBACK:
+                fallbacks += 1
+                first_fallback = first_fallback or "; ".join(r for r in result.reasons if r.startswith("preproc"))
             _emit(out, result)
             if vis_dir is not None and result.image is not None:
                 _save_vis(vis_dir, result)
             bar.update(1)
+    if fallbacks:  # asked for a panorama and got the front view: say so where a user looks
+        print(f"tls-assist run: {fallbacks} frame(s) were not stitched and fell back to the front view (the first: "
+              f"{first_fallback}); see the 'reasons' of their records", file=sys.stderr)
     if failures:
         print(f"tls-assist run: {failures} frame(s) failed; see the 'error' field of their records", file=sys.stderr)
     return EXIT_FRAME_ERRORS if failures else EXIT_OK
