@@ -115,7 +115,7 @@ def test_out_naming_the_input_is_refused_and_the_input_kept(tmp_path, capsys):
     path = write_jsonl(tmp_path / "d.jsonl", [{"detections": [light("red")], "image_size": [380, 640]}])
     before = path.read_bytes()
     code, _, err = run(capsys, "replay", str(path), "--out", str(tmp_path / "." / "d.jsonl"))
-    assert code == 2 and "is one of the inputs and would be overwritten" in err
+    assert code == 2 and "writing there would overwrite it" in err
     assert path.read_bytes() == before
 
 

@@ -174,7 +174,7 @@ def test_an_output_that_is_an_input_is_refused_and_the_input_kept(tmp_path, caps
     source = tmp_path / ("a.jpg" if target == "a.jpg" else "frames")
     code = main(["run", str(source), option, str(tmp_path / target), "--no-progress"])
     err = capsys.readouterr().err
-    assert code == 2 and "is one of the inputs and would be overwritten" in err
+    assert code == 2 and "writing there would overwrite it" in err
     assert (tmp_path / "a.jpg").read_bytes() == before == (tmp_path / "frames" / "a.jpg").read_bytes()
 
 

@@ -237,6 +237,15 @@ def test_two_models_give_two_rows_and_json_to_stdout(labelled, capsys):
      "--coarse-factor: detection.coarse_factor must be >= 0"),
     (["--data", "{data}", "--focus-imgsz", "100", "--model", "{data}"],
      "--focus-imgsz: detection.focus_imgsz must be 0 (off) or at least 160"),
+    (["--data", "{data}", "--nms-iou", "0", "--model", "{data}"], "--nms-iou must lie in (0, 1]"),
+    (["--data", "{data}", "--nms-iou", "1.5", "--model", "{data}"], "--nms-iou must lie in (0, 1]"),
+    (["--data", "{data}", "--nms-iou", "nan", "--model", "{data}"], "--nms-iou must lie in (0, 1]"),
+    (["--data", "{data}", "--max-det", "-5", "--model", "{data}"], "--max-det must be >= 1"),
+    (["--data", "{data}", "--max-det", "0", "--model", "{data}"], "--max-det must be >= 1"),
+    (["--data", "{data}", "--min-conf", "5", "--model", "{data}"], "--min-conf must lie in [0, 1]"),
+    (["--data", "{data}", "--min-conf", "-0.1", "--model", "{data}"], "--min-conf must lie in [0, 1]"),
+    (["--data", "{data}", "--latency-warmup", "-1", "--model", "{data}"], "--latency-warmup must be >= 0"),
+    (["--data", "{data}", "--threads", "1", "-2", "--model", "{data}"], "--threads must be >= 0"),
 ])
 def test_usage_errors_exit_2(tmp_path, capsys, args, message):
     data = tmp_path / "data.yaml"
@@ -246,6 +255,129 @@ def test_usage_errors_exit_2(tmp_path, capsys, args, message):
     rc = main([a.format(data=data) for a in args])
     assert rc == 2
     assert message in capsys.readouterr().err
+
+
+def tiny_dataset(root: Path, label: str = "0 0.5 0.5 0.25 0.25\n") -> Path:
+    """root/data.yaml naming one class, one 8 x 8 image with ``label`` as its label file, and root/notes.txt."""
+    (root / "images").mkdir(parents=True)
+    (root / "labels").mkdir()
+    cv2.imwrite(str(root / "images" / "a.jpg"), np.zeros((8, 8, 3), np.uint8))
+    (root / "labels" / "a.txt").write_text(label)
+    (root / "notes.txt").write_text("not an output\n")
+    data = root / "data.yaml"
+    data.write_text("names: [stop]\nval: images\n")
+    return data
+
+
+def eval_error(args: list[str], capsys) -> str:
+    """The one error line of a run that must fail with a usage error (exit 2), no traceback."""
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("tls-assist eval: error: ") and err.count("\n") == 1 and "Traceback" not in err
+    return err
+
+
+@pytest.mark.parametrize("line, message", [
+    ("nan 0.5 0.5 0.1 0.1", "class id nan is not a whole number"),
+    ("inf 0.5 0.5 0.1 0.1", "class id inf is not a whole number"),
+    ("-inf 0.5 0.5 0.1 0.1", "class id -inf is not a whole number"),
+    ("3.7 0.5 0.5 0.1 0.1", "class id 3.7 is not a whole number"),
+    ("-1 0.5 0.5 0.1 0.1", "class id -1 is negative"),
+    ("0 nan 0.5 0.1 0.1", "coordinate nan is not a finite number"),
+    ("0 0.5 0.5 inf 0.1", "coordinate inf is not a finite number"),
+    ("0 0.5 1.5 0.1 0.1", "coordinate 1.5 lies outside [0, 1]"),
+    ("0 320 240 16 32", "coordinate 320.0 lies outside [0, 1] (is the label in pixels, not normalised?)"),
+    ("0 0.5 0.5 0.1 -0.01", "coordinate -0.01 lies outside [0, 1]"),
+    ("0 0.1 0.2 0.3 nan 0.3 0.6 0.1 0.6", "coordinate nan is not a finite number"),  # polygon
+    ("0 0.1 0.2 1.3 0.2 0.3 0.6 0.1 0.6", "coordinate 1.3 lies outside [0, 1]"),
+])
+def test_a_bad_label_line_names_file_line_and_the_format(tmp_path, capsys, line, message):
+    data = tiny_dataset(tmp_path, f"0 0.5 0.5 0.1 0.1\n{line}\n")
+    err = eval_error(["--data", str(data), "--model", str(data)], capsys)
+    assert f"{tmp_path / 'labels' / 'a.txt'}:2: {message}" in err
+    assert "a YOLO label line is 'cls xc yc w h'" in err and "fix or remove the line" in err
+
+
+@pytest.mark.parametrize("bad, data, message", [
+    ("labels/a.txt", "data.yaml", "label file {tmp}/labels/a.txt is not UTF-8 text"),
+    ("data.yaml", "data.yaml", "dataset YAML {tmp}/data.yaml is not UTF-8 text"),
+    ("data.yaml", ".", "dataset YAML {tmp}/data.yaml is not UTF-8 text"),  # a folder dataset's names
+    ("classes.txt", ".", "class names file {tmp}/classes.txt is not UTF-8 text"),
+    ("val.txt", "list.yaml", "image list {tmp}/val.txt is not UTF-8 text"),
+])
+def test_a_file_that_is_not_utf8_is_named(tmp_path, capsys, bad, data, message):
+    tiny_dataset(tmp_path)
+    (tmp_path / "list.yaml").write_text("names: [stop]\nval: val.txt\n")
+    if bad == "classes.txt":  # a folder's data.yaml comes first
+        (tmp_path / "data.yaml").unlink()
+    (tmp_path / bad).write_bytes("names: [st\u00f6p]\n".encode("latin-1"))
+    err = eval_error(["--data", str(tmp_path / data), "--model", str(tmp_path / "notes.txt")], capsys)
+    assert message.format(tmp=tmp_path) in err and "save it as UTF-8" in err
+
+
+@pytest.mark.parametrize("data", ["data.yaml", "."])
+def test_malformed_yaml_is_named_with_its_line(tmp_path, capsys, data):
+    tiny_dataset(tmp_path)
+    (tmp_path / "data.yaml").write_text("names: [stop\nval: [\n")
+    err = eval_error(["--data", str(tmp_path / data), "--model", str(tmp_path / "notes.txt")], capsys)
+    assert f"{tmp_path / 'data.yaml'} is not valid YAML (line 2, column 4: " in err and "fix the file" in err
+
+
+@pytest.mark.parametrize("args, message", [
+    # an output that is an input: refused, the input kept
+    (["--json", "{data}"], "--json {data} is the --data input {data}: writing there would overwrite it"),
+    (["--contact-sheets", "{data}"], "--contact-sheets {data} is the --data input {data}"),
+    (["--json", "{model}"], "--json {model} is the model file {model}"),
+    (["--json", "{tmp}/labels/a.txt"], "--json {tmp}/labels/a.txt is the dataset's file"),
+    (["--json", "{tmp}/images/a.jpg"], "--json {tmp}/images/a.jpg is the dataset's file"),
+    (["--data", "{tmp}", "--json", "{tmp}/data.yaml"], "--json {tmp}/data.yaml is the dataset's file"),
+    (["--json", "{tmp}/cfg.yaml", "--config", "{tmp}/cfg.yaml"], "--json {tmp}/cfg.yaml is the --config file"),
+    (["--json", "{tmp}/s.onnx", "--sign-classifier", "{tmp}/s.onnx"], "--json {tmp}/s.onnx is the crop classifier"),
+    # an output that cannot be written: said before any work (the model is not even loaded)
+    (["--contact-sheets", "{tmp}/notes.txt"], "--contact-sheets {tmp}/notes.txt is an existing file: give a folder"),
+    (["--contact-sheets", "{tmp}/notes.txt/sheets"], "{tmp}/notes.txt is a file, not a folder"),
+    (["--json", "{tmp}/notes.txt/x.json"], "--json {tmp}/notes.txt/x.json: {tmp}/notes.txt is a file, not a folder"),
+    (["--json", "{tmp}/images"], "--json {tmp}/images is a folder: give a file path"),
+])
+def test_outputs_are_checked_before_any_work_and_never_overwrite_an_input(tmp_path, capsys, args, message):
+    data = tiny_dataset(tmp_path / "d")
+    tmp, model = tmp_path / "d", tmp_path / "m.onnx"
+    model.write_bytes(b"not an onnx model")  # loading it would be the first work and fail otherwise
+    (tmp / "cfg.yaml").write_text("detection:\n  imgsz: 640\n")
+    (tmp / "s.onnx").write_bytes(b"classifier")
+    before = {p: p.read_bytes() for p in tmp.rglob("*") if p.is_file()}
+    given = [a.format(data=data, tmp=tmp, model=model) for a in args]
+    err = eval_error(["--data", str(data), "--model", str(model), *given], capsys)
+    assert message.format(data=data, tmp=tmp, model=model) in err
+    assert {p: p.read_bytes() for p in tmp.rglob("*") if p.is_file()} == before  # nothing lost, nothing written
+    assert model.read_bytes() == b"not an onnx model"
+
+
+@needs_model
+def test_json_into_a_missing_folder_creates_it(tmp_path, capsys):
+    data = tiny_dataset(tmp_path / "d")
+    out = tmp_path / "new" / "sub" / "eval.json"
+    assert main(["--data", str(data), "--model", str(MODEL), "--imgsz", "320", "--latency-runs", "0", "--no-progress",
+                 "--sign-classifier", "none", "--light-classifier", "none", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["dataset"]["images"] == 1
+
+
+@needs_model
+@pytest.mark.parametrize("damage, message", [
+    (lambda im: im.write_bytes(b"not a jpeg"), "cannot read image {im} (not an image OpenCV can decode"),
+    (lambda im: im.unlink(), "image {im} of the dataset does not exist: restore it, or remove it from the split's "
+                             "image list and its label file {label}"),
+])
+def test_an_unreadable_image_says_which_and_what_to_do(tmp_path, capsys, damage, message):
+    data = tiny_dataset(tmp_path)
+    (tmp_path / "val.txt").write_text("images/a.jpg\n")
+    data.write_text("names: [stop]\nval: val.txt\n")
+    im, label = tmp_path / "images" / "a.jpg", tmp_path / "labels" / "a.txt"
+    damage(im)
+    err = eval_error(["--data", str(data), "--model", str(MODEL), "--imgsz", "320", "--latency-runs", "0",
+                      "--no-progress", "--sign-classifier", "none", "--light-classifier", "none"], capsys)
+    assert message.format(im=im, label=label) in err
+    assert "replace it with a good copy, or remove it and its label file" in err or "restore it" in err
 
 
 def test_help_exits_0(capsys):

@@ -117,6 +117,8 @@ def test_class_id_outside_names_is_an_error(yolo):
     ("3 0.5 0.5 0.2 0.4\n", [3], [[0.5, 0.5, 0.2, 0.4]]),
     ("1 0.1 0.2 0.3 0.2 0.3 0.6 0.1 0.6\n", [1], [[0.2, 0.4, 0.2, 0.4]]),  # polygon -> its bounding box
     ("\n\n", [], np.zeros((0, 4))),
+    # exporters round: a whole class id written as a float, a box touching the border a hair outside [0, 1]
+    ("2.0 1.0004 -0.0004 0.2 0.4\n", [2], [[1.0004, -0.0004, 0.2, 0.4]]),
 ])
 def test_label_rows(tmp_path, text, cls, box):
     c, b = read_label_file(write(tmp_path / "x.txt", text))
@@ -124,10 +126,31 @@ def test_label_rows(tmp_path, text, cls, box):
     np.testing.assert_allclose(b, box)
 
 
-@pytest.mark.parametrize("text", ["0 0.5 0.5\n", "a b c d e\n"])
+@pytest.mark.parametrize("text", ["0 0.5 0.5\n", "a b c d e\n", "nan 0.5 0.5 0.1 0.1\n", "inf 0.5 0.5 0.1 0.1\n",
+                                  "3.7 0.5 0.5 0.1 0.1\n", "0 0.5 0.5 0.1 1.002\n", "0 0.5 nan 0.1 0.1\n"])
 def test_bad_label_rows_name_file_and_line(tmp_path, text):
-    with pytest.raises(InputError, match=r"x\.txt:1"):
+    with pytest.raises(InputError, match=r"x\.txt:1: .*a YOLO label line is 'cls xc yc w h'"):
         read_label_file(write(tmp_path / "x.txt", text))
+
+
+def test_a_label_file_that_is_not_utf8_is_named(tmp_path):
+    path = tmp_path / "x.txt"
+    path.write_bytes(b"0 0.5 0.5 0.1 0.1 \xff\n")
+    with pytest.raises(InputError, match=r"label file .*x\.txt is not UTF-8 text \(byte 18\): save it as UTF-8"):
+        read_label_file(path)
+
+
+@pytest.mark.parametrize("damage, message", [
+    (lambda im: im.write_bytes(b"not a jpeg"), r"cannot read image .*a\.jpg .*: replace it with a good copy, or "
+                                               r"remove it and its label file .*a\.txt from the dataset"),
+    (lambda im: im.unlink(), r"image .*a\.jpg of the dataset does not exist: restore it, or remove it from the "
+                             r"split's image list and its label file .*a\.txt"),
+])
+def test_an_unreadable_image_says_what_to_do(yolo, damage, message):
+    sample = load_dataset(yolo, "val").samples[0]
+    damage(sample.image_path)
+    with pytest.raises(InputError, match=message):
+        sample.load()
 
 
 def test_label_path_rule():

@@ -191,7 +191,7 @@ def test_an_output_file_that_is_a_results_file_is_refused_and_kept(tmp_path, fla
     before = victim.read_bytes()
     code, out, err = run(["--tiny", *fx("method_tiny_r2"), flag, str(victim), "-o", str(victim)])
     assert code == 2 and out == ""
-    assert "--output" in err and "is one of the inputs and would be overwritten" in err
+    assert "--output" in err and "writing there would overwrite it" in err
     assert victim.read_bytes() == before
 
 

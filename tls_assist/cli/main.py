@@ -7,7 +7,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Iterable, Mapping, Sequence
 
 from tls_assist.errors import InputError, TlsAssistError
 
@@ -58,14 +58,23 @@ def pipeline_overrides(args: argparse.Namespace) -> dict:
     return overrides
 
 
-def refuse_overwriting(outputs: dict[str, str | None], inputs: Sequence[Path]) -> None:
-    """InputError when an output option (its name -> the path given, or None) names one of the ``inputs`` (files,
-    or the frames of a folder): the command would overwrite what it reads."""
-    read = {Path(p).resolve() for p in inputs}
-    for option, path in outputs.items():
-        if path is not None and Path(path).resolve() in read:
-            raise InputError(f"{option} {path} is one of the inputs and would be overwritten: write the output "
-                             "somewhere else")
+def refuse_overwriting(outputs: Mapping[str, str | None], inputs: Iterable[tuple[str, str | Path]]) -> None:
+    """InputError when an output option (its name -> the path given; None or "-" = stdout) is one of the
+    ``inputs`` ((what it is, path): "the input frame", "the model file"...), the same file by any name: the command
+    would overwrite what it reads."""
+    wanted = {option: Path(path) for option, path in outputs.items() if path not in (None, "-")}
+    for what, source in inputs if wanted else ():
+        for option, out in wanted.items():
+            if _same_file(out, Path(source)):
+                raise InputError(f"{option} {out} is {what} {source}: writing there would overwrite it; write the "
+                                 "output somewhere else")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b) if a.exists() and b.exists() else a.resolve() == b.resolve()
+    except (OSError, RuntimeError):  # RuntimeError: a symlink loop
+        return False
 
 
 # command -> (module:function taking argv and returning the exit status, one-line help); imported on use only,

@@ -72,7 +72,8 @@ def run_main(argv: Sequence[str]) -> int:
         sources.check_input(path)
     inputs = [Path(p) for p in args.inputs or multi]
     refuse_overwriting({"--out": args.out, "--save-vis": args.save_vis},
-                       inputs + [f for p in inputs for f in sources.frame_files(p)])
+                       [("the input", p) for p in inputs] + [("the input frame", f) for p in inputs
+                                                              for f in sources.frame_files(p)])
     overrides = pipeline_overrides(args)
     overrides["preprocessing.colour_order"] = "bgr"  # frames come from OpenCV's decoders
     pipeline = Pipeline(load_config(args.config, overrides))
@@ -155,7 +156,7 @@ def replay_main(argv: Sequence[str]) -> int:
     args = parser.parse_args(argv)
 
     if args.file != "-":
-        refuse_overwriting({"--out": args.out}, [Path(args.file)])
+        refuse_overwriting({"--out": args.out}, [("the input", args.file)])
     pipeline = Pipeline(load_config(args.config, pipeline_overrides(args)), load_detectors=False)
     if args.file == "-":
         lines: IO[bytes] = sys.stdin.buffer

@@ -9,10 +9,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
+from tls_assist.cli.main import refuse_overwriting
 from tls_assist.errors import InputError, TlsAssistError
 
 EXIT_OK, EXIT_TARGETS, EXIT_USAGE = 0, 1, 2
@@ -106,6 +108,46 @@ def _with_flags(args: argparse.Namespace, config: Any) -> Any:
     return replace(config, detection=det)
 
 
+def _check_values(args: argparse.Namespace) -> None:
+    """The numeric options outside their range are usage errors, before any work (NaN is outside every range)."""
+    if args.conf is not None and not 0.0 <= args.conf <= 1.0:
+        raise InputError(f"--conf must lie in [0, 1], got {args.conf}")
+    if args.nms_iou is not None and not 0.0 < args.nms_iou <= 1.0:
+        raise InputError(f"--nms-iou must lie in (0, 1] (as detection.nms_iou), got {args.nms_iou}")
+    if not 0.0 <= args.min_conf <= 1.0:
+        raise InputError(f"--min-conf must lie in [0, 1], got {args.min_conf}")
+    if args.max_det < 1:
+        raise InputError(f"--max-det must be >= 1 (boxes kept per image), got {args.max_det}")
+    if args.latency_runs < 0 or args.limit is not None and args.limit < 1:
+        raise InputError("--latency-runs must be >= 0 and --limit >= 1")
+    if args.latency_warmup < 0:
+        raise InputError(f"--latency-warmup must be >= 0, got {args.latency_warmup}")
+    if args.threads and min(args.threads) < 0:
+        raise InputError(f"--threads must be >= 0 (0 = onnxruntime's choice), got {min(args.threads)}")
+
+
+def _outputs(args: argparse.Namespace) -> list[tuple[str, Path]]:
+    """(option, path) of the files and folders this run writes."""
+    out = [("--json", Path(args.json))] if args.json and args.json != "-" else []
+    return out + ([("--contact-sheets", Path(args.contact_sheets))] if args.contact_sheets else [])
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """The output targets can be written: checked before any work, created (as before) only when written."""
+    for option, out in _outputs(args):
+        if option == "--json" and out.is_dir():
+            raise InputError(f"--json {out} is a folder: give a file path, e.g. {out / 'eval.json'}")
+        if option == "--contact-sheets" and out.exists() and not out.is_dir():
+            raise InputError(f"--contact-sheets {out} is an existing file: give a folder (created if missing)")
+        folder = out.parent if option == "--json" else out
+        existing = next(a for a in (folder.absolute(), *folder.absolute().parents) if a.exists())
+        if not existing.is_dir():
+            raise InputError(f"{option} {out}: {existing} is a file, not a folder, so {folder} cannot be created; "
+                             "give a path in a folder")
+        if not os.access(existing, os.W_OK) or option == "--json" and out.exists() and not os.access(out, os.W_OK):
+            raise InputError(f"{option} {out}: no permission to write in {existing}; give a path you can write")
+
+
 def _classifier(arg: str | None, det: Any, family: str) -> str | None:
     path = det.classifier_file(family, arg)
     if path is not None and not Path(path).is_file():
@@ -146,12 +188,19 @@ def run(args: argparse.Namespace) -> int:
 
     config = _with_flags(args, load_config(args.config))
     det = config.detection
-    if args.conf is not None and not 0.0 <= args.conf <= 1.0:
-        raise InputError(f"--conf must lie in [0, 1], got {args.conf}")
-    if args.latency_runs < 0 or args.limit is not None and args.limit < 1:
-        raise InputError("--latency-runs must be >= 0 and --limit >= 1")
-    dataset = load_dataset(args.data, args.split, args.names)
+    _check_values(args)
     models = args.model or [det.model_file(det.light_model)]
+    classifiers = [c for c in (det.classifier_file("signs", args.sign_classifier),
+                               det.classifier_file("lights", args.light_classifier)) if c]
+    outputs = {option: str(path) for option, path in _outputs(args)}
+    refuse_overwriting(outputs, [("the --data input", args.data), *(("the model file", m) for m in models),
+                                 *([("the --config file", args.config)] if args.config else []),
+                                 *(("the crop classifier", c) for c in classifiers)])
+    _check_outputs(args)
+    dataset = load_dataset(args.data, args.split, args.names)
+    # only files named like an output can be it (a large dataset is not compared file by file)
+    names = {out.name for _, out in _outputs(args)} | {Path(os.path.realpath(out)).name for _, out in _outputs(args)}
+    refuse_overwriting(outputs, [("the dataset's file", f) for f in dataset.input_files() if f.name in names])
     for m in models:
         if not Path(m).is_file():
             hint = "" if args.model else " (the configured detection.light_model; pass --model M.onnx)"
@@ -185,6 +234,7 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write(render(results))
         if args.json:
             try:
+                Path(args.json).parent.mkdir(parents=True, exist_ok=True)
                 Path(args.json).write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
             except OSError as exc:
                 raise InputError(f"cannot write --json file {args.json}: {exc.strerror}") from None

@@ -9,6 +9,9 @@
   folder, else the ones given, else tls-assist's class order (``ALL_CLASSES``).
 * Labels: ``cls xc yc w h`` normalised (Ultralytics); polygon rows (``cls x1 y1 x2 y2 ...``) become their
   bounding box. The label file of ``.../images/<s>/x.jpg`` is ``.../labels/<s>/x.txt`` (Ultralytics' rule).
+  A class id that is not a whole number >= 0, or a coordinate that is not finite or lies outside [0, 1] (by more
+  than ``COORD_TOLERANCE``, exporters round), is an error naming the file and line; so is a text file (label,
+  data.yaml, classes.txt, image list) that is not UTF-8.
 * Optional sign origins: ``.../origins/<s>/x.txt`` with one token per label line (``icon``, ``gtsrb``, ``-``);
   when present, sign targets are checked per origin. (The dataset builder does not write these yet.)
 
@@ -19,6 +22,7 @@ names too (``CLASS_ALIASES``: COCO's ``stop sign``, ``speed_limit_30``), and the
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +37,25 @@ from tls_assist.types import ALL_CLASSES, GENERIC_CLASSES
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
 
+#: How far a normalised label coordinate may lie outside [0, 1]: exporters round (a box touching the border can
+#: read 1.0000004 or -0.0000002).
+COORD_TOLERANCE = 1e-3
+
+#: What a label line must be, quoted by every error about one.
+LABEL_LINE = ("a YOLO label line is 'cls xc yc w h' (or a polygon 'cls x1 y1 x2 y2 ...'): a whole class id >= 0, "
+              "then coordinates normalised to [0, 1]")
+
+
+def read_text(path: Path, what: str) -> str:
+    """``path`` as UTF-8 text; unreadable or not UTF-8 is an InputError naming the file (``what`` it is)."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read {what} {path}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{what} {path} is not UTF-8 text (byte {exc.start}): save it as UTF-8 (or remove it if "
+                         "it is not a text file)") from None
+
 
 @dataclass
 class Sample:
@@ -46,9 +69,15 @@ class Sample:
 
     def load(self) -> tuple[np.ndarray, np.ndarray]:
         """(RGB image, (N, 4) pixel boxes x1, y1, x2, y2)."""
+        label = f" and its label file {self.label_path}" if self.label_path is not None else ""
+        if not self.image_path.is_file():
+            raise InputError(f"image {self.image_path} of the dataset does not exist: restore it, or remove it from "
+                             f"the split's image list{label}")
         bgr = cv2.imread(str(self.image_path), cv2.IMREAD_COLOR)
         if bgr is None:
-            raise InputError(f"cannot read image {self.image_path}")
+            raise InputError(f"cannot read image {self.image_path} (not an image OpenCV can decode: corrupt, "
+                             f"truncated or unreadable): replace it with a good copy, or remove it{label} from the "
+                             "dataset")
         h, w = bgr.shape[:2]
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), to_pixels(self.boxes_norm, w, h)
 
@@ -61,6 +90,18 @@ class EvalDataset:
     names: list[str]  # dataset class id -> name
     samples: list[Sample] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    files: list[Path] = field(default_factory=list)  # the other files read: data.yaml, classes.txt, image lists
+
+    def input_files(self) -> Iterator[Path]:
+        """Every file this dataset was read from (metadata, images, labels, origins): none may be overwritten."""
+        yield from self.files
+        for s in self.samples:
+            yield s.image_path
+            if s.label_path is not None:
+                yield s.label_path
+                op = _origin_path(s.label_path)
+                if op is not None and s.origins is not None:
+                    yield op
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -107,24 +148,43 @@ def read_label_file(path: Path | None) -> tuple[np.ndarray, np.ndarray]:
     cls: list[int] = []
     boxes: list[list[float]] = []
     if path is not None and path.is_file():
-        for lineno, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        for lineno, line in enumerate(read_text(path, "label file").splitlines(), 1):
             parts = line.split()
             if not parts:
                 continue
             try:
                 values = [float(v) for v in parts]
             except ValueError:
-                raise InputError(f"{path}:{lineno}: label line is not numeric: {line!r}") from None
+                raise InputError(f"{path}:{lineno}: label line is not numeric: {line!r}; {LABEL_LINE}") from None
+            if not (len(values) == 5 or len(values) >= 7 and len(values) % 2 == 1):
+                raise InputError(f"{path}:{lineno}: expected 'cls xc yc w h' (or a polygon), got {line!r}; "
+                                 f"{LABEL_LINE}")
+            problem = _label_problem(values)
+            if problem:
+                raise InputError(f"{path}:{lineno}: {problem} in {line!r}; {LABEL_LINE}: fix or remove the line")
             if len(values) == 5:
                 box = values[1:]
-            elif len(values) >= 7 and len(values) % 2 == 1:  # polygon
+            else:  # polygon
                 xs, ys = np.array(values[1::2]), np.array(values[2::2])
                 box = [(xs.min() + xs.max()) / 2, (ys.min() + ys.max()) / 2, xs.max() - xs.min(), ys.max() - ys.min()]
-            else:
-                raise InputError(f"{path}:{lineno}: expected 'cls xc yc w h' (or a polygon), got {line!r}")
             cls.append(int(values[0]))
             boxes.append(box)
     return np.asarray(cls, np.int64), np.asarray(boxes, np.float64).reshape(-1, 4)
+
+
+def _label_problem(values: Sequence[float]) -> str | None:
+    """What is wrong with the numbers of one label line (class id, then normalised coordinates), None if nothing."""
+    c = values[0]
+    if not math.isfinite(c) or c != int(c):
+        return f"class id {c} is not a whole number"
+    if c < 0:
+        return f"class id {int(c)} is negative"
+    for v in values[1:]:
+        if not math.isfinite(v):
+            return f"coordinate {v} is not a finite number"
+        if not -COORD_TOLERANCE <= v <= 1 + COORD_TOLERANCE:
+            return f"coordinate {v} lies outside [0, 1] (is the label in pixels, not normalised?)"
+    return None
 
 
 def label_path_for(image: Path) -> Path:
@@ -160,7 +220,7 @@ def _make_samples(images: Sequence[Path], label_dir: Path | None = None) -> list
         origins = None
         op = _origin_path(lp)
         if op is not None and op.is_file():
-            tokens = [t.strip() for t in op.read_text(encoding="utf-8").splitlines() if t.strip()]
+            tokens = [t.strip() for t in read_text(op, "origins file").splitlines() if t.strip()]
             if len(tokens) != len(cls):
                 raise InputError(f"{op} has {len(tokens)} origin lines but {lp} has {len(cls)} labels")
             origins = ["" if t == "-" else t for t in tokens]
@@ -168,7 +228,8 @@ def _make_samples(images: Sequence[Path], label_dir: Path | None = None) -> list
     return samples
 
 
-def _resolve_split_entry(root: Path, entry: object) -> list[Path]:
+def _resolve_split_entry(root: Path, entry: object, read: list[Path] | None = None) -> list[Path]:
+    """The images a split entry names; the image lists read are appended to ``read``."""
     entries = entry if isinstance(entry, list) else [entry]
     images: list[Path] = []
     for e in entries:
@@ -177,7 +238,9 @@ def _resolve_split_entry(root: Path, entry: object) -> list[Path]:
         if p.is_dir():
             images += _images_in(p)
         elif p.is_file() and p.suffix == ".txt":
-            for line in p.read_text(encoding="utf-8").splitlines():
+            if read is not None:
+                read.append(p)
+            for line in read_text(p, "image list").splitlines():
                 line = line.strip()
                 if line:
                     q = Path(line)  # Ultralytics: "./x" is relative to the list's folder
@@ -189,13 +252,20 @@ def _resolve_split_entry(root: Path, entry: object) -> list[Path]:
     return images
 
 
-def load_yolo_yaml(path: Path, split: str = "val") -> EvalDataset:
+def _read_yaml(path: Path) -> object:
+    text = read_text(path, "dataset YAML")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"cannot read {path}: {exc.strerror}") from None
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise InputError(f"{path} is not valid YAML: {exc}") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1}: {getattr(exc, 'problem', None) or exc})" \
+            if mark is not None else f" ({' '.join(str(exc).split())})"
+        raise InputError(f"{path} is not valid YAML{where}: fix the file (an Ultralytics data.yaml has 'path', "
+                         "split keys such as 'val' and 'names')") from None
+
+
+def load_yolo_yaml(path: Path, split: str = "val") -> EvalDataset:
+    data = _read_yaml(path)
     if not isinstance(data, Mapping) or "names" not in data:
         raise InputError(f"{path} is not an Ultralytics data.yaml (needs at least 'names' and a split key)")
     root = Path(str(data.get("path") or "."))
@@ -209,8 +279,9 @@ def load_yolo_yaml(path: Path, split: str = "val") -> EvalDataset:
             raise InputError(f"{path}: dataset folder {root} does not exist")
     names = read_names(data["names"])
     notes = []
+    files = [path]
     if split in data and split not in ("path", "names", "nc"):
-        images = _resolve_split_entry(root, data[split])
+        images = _resolve_split_entry(root, data[split], files)
         dirs = [Path(str(e)) if Path(str(e)).is_absolute() else root / str(e)
                 for e in (data[split] if isinstance(data[split], list) else [data[split]])]
         notes.append(f"split {split!r} = {data[split]} (from {path.name})")
@@ -225,7 +296,7 @@ def load_yolo_yaml(path: Path, split: str = "val") -> EvalDataset:
         notes.append(f"split {split!r} = folder {d}")
     if not images:
         raise InputError(f"{path}: split {split!r} holds no images")
-    return EvalDataset(root, split, dirs, names, _make_samples(images), notes)
+    return EvalDataset(root, split, dirs, names, _make_samples(images), notes, files)
 
 
 def load_folder(folder: Path, split: str = "val", names: Sequence[str] | None = None) -> EvalDataset:
@@ -243,15 +314,17 @@ def load_folder(folder: Path, split: str = "val", names: Sequence[str] | None = 
     if not images:
         raise InputError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {image_dir}")
     found_names: list[str] | None = None
+    files: list[Path] = []
     for cand in (folder / "data.yaml", folder / "classes.txt", folder / "labels" / "classes.txt",
                  (label_dir or label_path_for(images[0]).parent) / "classes.txt"):
         if cand.is_file():
+            files.append(cand)
             if cand.suffix == ".yaml":
-                raw = yaml.safe_load(cand.read_text(encoding="utf-8"))
+                raw = _read_yaml(cand)
                 if isinstance(raw, Mapping) and "names" in raw:
                     found_names = read_names(raw["names"])
             else:
-                found_names = [normalise_name(line) for line in cand.read_text(encoding="utf-8").splitlines()
+                found_names = [normalise_name(line) for line in read_text(cand, "class names file").splitlines()
                                if line.strip()]
             if found_names is not None:
                 notes.append(f"class names from {cand}")
@@ -262,7 +335,7 @@ def load_folder(folder: Path, split: str = "val", names: Sequence[str] | None = 
     if found_names is None:
         found_names = list(ALL_CLASSES)
         notes.append("no data.yaml / classes.txt: label ids read as tls-assist's class order " + ", ".join(ALL_CLASSES))
-    return EvalDataset(folder, split, [image_dir], found_names, _make_samples(images, label_dir), notes)
+    return EvalDataset(folder, split, [image_dir], found_names, _make_samples(images, label_dir), notes, files)
 
 
 def load_dataset(data: str | Path, split: str = "val", names: Sequence[str] | None = None) -> EvalDataset:

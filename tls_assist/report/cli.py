@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None, *, stdout: TextIO | None = None, stderr:
         print(f"{PROG}: error: --decimals must be >= 0", file=stderr)
         return 2
     try:
-        refuse_overwriting({"--output": args.output}, [p for group in (method_paths, baseline_paths)
+        refuse_overwriting({"--output": args.output}, [("a results file", p) for group in (method_paths, baseline_paths)
                                                        for paths in group.values() for p in paths])
     except InputError as exc:
         print(f"{PROG}: error: {exc}", file=stderr)
