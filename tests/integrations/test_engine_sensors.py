@@ -6,6 +6,7 @@ import json
 import time
 
 import numpy as np
+import pytest
 
 from integration_helpers import always, detectors, example_paths, light, rgb, rig_views
 from tls_assist.integrations.client import Notice
@@ -99,6 +100,72 @@ def test_record_file(tmp_path):
     lines = [json.loads(line) for line in path.read_text().splitlines()]
     assert [(r["tick"], r["source"], r["message"], r["light"], r["ok"]) for r in lines] == [
         (0, "frame 1", "A", "red", True), (1, "frame 2", "A", "red", True)]
+
+
+@pytest.mark.parametrize("budget_ms", [float("inf"), float("nan"), 0, -1, 1e12, True, "fast"])
+def test_an_unusable_budget_is_refused_at_construction(budget_ms):
+    with pytest.raises(ValueError, match="budget_ms must be a number > 0 and at most 86400000 \\(one day\\)"):
+        NoticeEngine(FakeBackend([]), budget_ms=budget_ms)
+
+
+def test_a_tick_that_fails_inside_the_engine_replaces_the_current_notice():
+    engine = NoticeEngine(FakeBackend([Notice("Red.", "red"), Notice("Red.", "red")]))
+    assert engine.tick(FRAME).message == "Red." and engine.current.message == "Red."
+
+    def broken(notice):
+        raise RuntimeError("engine bug")
+
+    engine._apply_hold = broken  # a bug after the run: the outer guard answers
+    failed = engine.tick(FRAME)
+    assert (failed.ok, failed.message) == (False, "") and "engine bug" in failed.error
+    assert engine.current is failed  # what the BEVDriver injector reads: not the red light of the tick before
+    assert engine.stats()["exception"] == 1
+
+
+def test_a_blind_tick_replaces_the_current_notice_and_is_handed_on_as_nothing():
+    engine = NoticeEngine(FakeBackend([Notice("Red.", "red")] * 3), every=2)
+    out = [engine.tick(FRAME).message, engine.tick(FRAME).message]  # a run, then a skipped tick
+    blind = engine.blind_tick("no front view", "failed")
+    out += [blind.message, engine.tick(FRAME).message]  # a skipped tick hands on the blind one
+    assert out == ["Red.", "Red.", "", ""]
+    assert engine.current.message == "" and engine.tick(FRAME).message == "Red."  # the next run is normal
+    stats = engine.stats()
+    assert (stats["ticks"], stats["runs"], stats["failed"]) == (5, 2, 1)
+
+
+class Unarrayable:
+    def __array__(self, *args, **kwargs):
+        raise RuntimeError("no pixels here")
+
+
+@pytest.mark.parametrize("bad", [(7, np.zeros((3, 4, 3), np.uint8)), Unarrayable()],
+                         ids=["ragged (frame, array) tuple", "__array__ raises"])
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_a_side_view_that_cannot_be_copied_is_dropped_with_a_note_naming_it(side, bad):
+    backend = FakeBackend([Notice("Red.", "red")])
+    seen = []
+    backend.step = lambda front, left=None, right=None, source="": (seen.append((front, left, right)),
+                                                                     Notice("Red.", "red"))[1]
+    engine = NoticeEngine(backend)
+    views = {"left": FRAME, "right": FRAME}
+    views[side] = bad
+    notice = engine.tick(FRAME, views["left"], views["right"])
+    assert notice.ok and notice.message == "Red."
+    (front, left, right), = seen
+    assert (left is None) == (side == "left") and (right is None) == (side == "right")
+    assert len(notice.notes) == 1 and notice.notes[0].startswith("%s view dropped" % side)
+    assert engine.stats()["dropped_view"] == 1
+
+
+@pytest.mark.parametrize("bad", [(7, np.zeros((3, 4, 3), np.uint8)), Unarrayable()],
+                         ids=["ragged (frame, array) tuple", "__array__ raises"])
+def test_a_front_view_that_cannot_be_copied_is_an_error_for_that_tick(bad):
+    backend = FakeBackend([Notice("Red.", "red")])
+    engine = NoticeEngine(backend)
+    notice = engine.tick(bad, FRAME, FRAME)
+    assert (notice.ok, notice.message) == (False, "") and notice.error.startswith("front view unusable")
+    assert backend.calls == 0 and engine.current is notice and engine.stats()["failed"] == 1
+    assert engine.tick(FRAME).message == "Red."
 
 
 # --- sensors -----------------------------------------------------------------------------------------------------

@@ -216,3 +216,83 @@ def test_attach_runs_the_pipeline_from_the_planner_call():
     agent.run_step(tick_data(example_paths()[0]))
     assert agent.net is injector and agent.curr_instruction == "Drive safely."
     assert injector._tls_net.calls[-1][0] == ["Drive safely. Be mindful of the red light ahead."]
+
+
+def red_then_raise(i):
+    if i:
+        raise RuntimeError("detector exploded")
+    return RED
+
+
+def _tick_without(key):
+    data = tick_data(example_paths()[0])
+    data.pop(key)
+    return data
+
+
+BLIND_TICKS = [
+    ("no front view", lambda: _tick_without("rgb_front"), RED),
+    ("front view None", lambda: dict(tick_data(example_paths()[0]), rgb_front=None), RED),
+    ("front view a (frame, array) tuple", lambda: dict(tick_data(example_paths()[0]),
+                                                       rgb_front=(7, tick_data(example_paths()[0])["rgb_front"])),
+     RED),
+    ("the detector raises", lambda: tick_data(example_paths()[0]), red_then_raise),
+]
+
+
+@pytest.mark.parametrize("second, script", [(t, s) for _, t, s in BLIND_TICKS], ids=[n for n, _, _ in BLIND_TICKS])
+def test_bevdriver_attach_stops_injecting_a_light_after_a_tick_that_could_not_see(second, script):
+    class Planner:
+        def traffic_notice(self, tick_data):
+            return "ground truth"
+
+    class Agent:
+        def __init__(self):
+            self.net = FakeNet()
+            self._instruction_planner = Planner()
+
+        def run_step(self, tick):
+            self._instruction_planner.traffic_notice(tick)
+            self.net({"text_input": ["Drive safely."]})
+            return self.net.calls[-1][0][0]
+
+    agent = Agent()
+    detector = ScriptedDetector(script if callable(script) else (lambda i: script))
+    notice, injector = bevdriver.attach(agent, Settings(mode="tlr"), detectors=detectors(detector))
+    assert agent.run_step(tick_data(example_paths()[0])) == "Drive safely. Be mindful of the red light ahead."
+    assert agent.run_step(second()) == "Drive safely."  # not told about the light it saw a tick ago
+    assert notice.engine.current.message == "" and not notice.engine.current.ok
+
+
+def test_lmdrive_blind_tick_is_not_handed_on_to_the_next_ticks():
+    notice = drop_in(always(*RED), every=2)
+    good = tick_data(example_paths()[0])
+    texts = [notice.traffic_notice(good), notice.traffic_notice(good), notice.traffic_notice({"speed": 1.0}),
+             notice.traffic_notice(good)]
+    assert texts == ["Be mindful of the red light ahead.", "Be mindful of the red light ahead.", "", ""]
+    assert notice.engine.current.message == ""
+    assert notice.traffic_notice(good) == "Be mindful of the red light ahead."  # the next run sees again
+
+
+class Unarrayable:
+    def __array__(self, *args, **kwargs):
+        raise RuntimeError("no pixels here")
+
+
+@pytest.mark.parametrize("side", ["rgb_left", "rgb_right"])
+@pytest.mark.parametrize("bad", ["ragged", "unarrayable"])
+def test_lmdrive_unusable_side_view_falls_back_to_the_front_view_as_the_core_does(side, bad):
+    data = tick_data(example_paths()[0])
+    data[side] = (7, data[side]) if bad == "ragged" else Unarrayable()
+    detector = always(*RED)
+    notice = drop_in(detector)
+    assert notice.traffic_notice(data) == "Be mindful of the red light ahead."
+    current = notice.engine.current
+    assert current.ok and current.view == "fallback" and detector.shapes == [(900, 1200, 3)]  # the front view
+    assert len(current.notes) == 1 and current.notes[0].startswith(side[4:] + " view dropped")
+    assert notice.stats()["dropped_view"] == 1
+    # the core itself, given a side view it cannot use, gives the same message from the front view
+    same = drop_in(always(*RED))
+    assert same.traffic_notice(dict(data, **{side: data["rgb_front"][:, :, 0]})) == \
+        "Be mindful of the red light ahead."
+    assert same.engine.current.view == "fallback"

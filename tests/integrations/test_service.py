@@ -168,9 +168,9 @@ def test_png_frames_and_a_failing_detector():
         frame = {"encoding": "png", "data": base64.b64encode(png.tobytes()).decode()}
         status, reply = raw_request(address, "POST", "/v1/sessions/p/step", {"frames": {"front": frame}})
         assert status == 200 and reply["light"] == "red" and reply["view"] == "single"
-        detector.fail = True
+        detector.fail = True  # the pipeline answers a failing detector with an error for that frame
         status, reply = raw_request(address, "POST", "/v1/sessions/p/step", {"frames": {"front": frame}})
-        assert status == 500 and reply["error"]["code"] == "pipeline_error"
+        assert status == 200 and "detection failed" in reply["error"] and reply["message"] == ""
         assert state.sessions["p"].errors == 1
         detector.fail = False
         assert raw_request(address, "POST", "/v1/sessions/p/step", {"frames": {"front": frame}})[0] == 200
@@ -354,3 +354,57 @@ def test_sessions_share_the_loaded_model(monkeypatch, int8_dot_product, builds):
         frame = {"frames": {"front": encode_frame(views()[0], "bgr")}}
         status, reply = raw_request(address, "POST", "/v1/sessions/r2/step", frame)
         assert status == 200 and reply["light"] == "red"
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+@pytest.mark.parametrize("bad", ["grayscale", "ragged"])
+def test_client_drops_an_unusable_side_view_and_the_service_uses_the_front_view(side, bad, caplog):
+    with running_service(always(*RED)) as (address, state):
+        client = TlsAssistClient(address, mode="tlr", timeout_s=PATIENT_S)
+        front, left, right = views()
+        given = {"left": left, "right": right}
+        given[side] = given[side][:, :, 0] if bad == "grayscale" else (7, given[side])
+        caplog.set_level(logging.WARNING)
+        notice = client.step(front, given["left"], given["right"], colour_order="bgr")
+        assert notice.ok and notice.message == "Red light ahead, stop the vehicle!" and notice.view == "fallback"
+        assert len(notice.notes) == 1 and notice.notes[0].startswith(side + " view dropped")
+        assert client.dropped_views[side] == 1 and client.failures["bad_frame"] == 0
+        client.step(front, given["left"], given["right"], colour_order="bgr")
+        assert sum((side + " view dropped") in r.getMessage() for r in caplog.records) == 1  # logged once
+        # a bad FRONT view is still an error for that tick, and nothing is sent
+        requests = client.requests
+        failed = client.step(front[:, :, 0], left, right, colour_order="bgr")
+        assert not failed.ok and "front view unusable" in failed.error and client.requests == requests
+        client.close()
+
+
+@pytest.mark.parametrize("timeout_s", [float("inf"), float("nan"), 0, -1, 1e10, True, "soon"])
+def test_client_refuses_an_unusable_timeout(timeout_s):
+    with pytest.raises(ValueError, match="timeout_s must be a number of seconds > 0 and at most 86400"):
+        TlsAssistClient("127.0.0.1:9", timeout_s=timeout_s)
+
+
+def test_a_request_that_fails_in_the_client_leaves_no_half_sent_connection():
+    with running_service(always(*RED)) as (address, _):
+        client = TlsAssistClient(address, timeout_s=PATIENT_S)
+        with pytest.raises(ServiceError) as failure:  # not OverflowError from socket.py
+            client.open(timeout_s=float("inf"))
+        assert failure.value.kind == "client_error" and client._conn is None
+        notice = client.step(views()[0], colour_order="bgr")  # starts clean: no CannotSendRequest
+        assert notice.ok and notice.light == "red"
+        client.close()
+
+
+def test_client_step_never_raises_on_a_fault_in_the_client(monkeypatch):
+    with running_service(always(*RED)) as (address, _):
+        client = TlsAssistClient(address, timeout_s=PATIENT_S)
+
+        def broken(data):
+            raise KeyError("client bug")
+
+        with monkeypatch.context() as patch:
+            patch.setattr(Notice, "from_record", staticmethod(broken))
+            notice = client.step(views()[0], colour_order="bgr")
+        assert not notice.ok and "client bug" in notice.error and client.failures["client_error"] == 1
+        assert client.step(views()[0], colour_order="bgr").ok
+        client.close()

@@ -35,9 +35,20 @@ def test_environment_wins_over_the_file():
 
 @pytest.mark.parametrize("env, match", [
     ({"TLS_ASSIST_MODE": "fast"}, "TLS_ASSIST_MODE must be one of off, gt, tls"),
-    ({"TLS_ASSIST_EVERY": "0"}, "every"),
+    ({"TLS_ASSIST_EVERY": "0"}, "TLS_ASSIST_EVERY must be a whole number >= 1, got '0'"),
     ({"TLS_ASSIST_EVERY": "two"}, "TLS_ASSIST_EVERY must be a whole number"),
+    ({"TLS_ASSIST_EVERY": "1.5"}, "TLS_ASSIST_EVERY must be a whole number >= 1, got '1.5'"),  # the rule it applies
+    ({"TLS_ASSIST_EVERY": "1e400"}, "TLS_ASSIST_EVERY must be a whole number >= 1"),  # int(inf): OverflowError
+    ({"TLS_ASSIST_MAX_TOKENS": "-1"}, "TLS_ASSIST_MAX_TOKENS must be a whole number >= 0"),
     ({"TLS_ASSIST_BUDGET_MS": "-5"}, "TLS_ASSIST_BUDGET_MS must be a number > 0"),
+    ({"TLS_ASSIST_BUDGET_MS": "inf"}, r"TLS_ASSIST_BUDGET_MS must be a number > 0 and at most 86400000 \(one day\)"),
+    ({"TLS_ASSIST_BUDGET_MS": "1e400"}, "TLS_ASSIST_BUDGET_MS must be a number > 0 and at most"),
+    ({"TLS_ASSIST_BUDGET_MS": "nan"}, "TLS_ASSIST_BUDGET_MS must be a number > 0"),
+    ({"TLS_ASSIST_TIMEOUT_S": "inf"}, r"TLS_ASSIST_TIMEOUT_S must be a number > 0 and at most 86400 \(one day"),
+    ({"TLS_ASSIST_TIMEOUT_S": "1e10"}, "TLS_ASSIST_TIMEOUT_S must be a number > 0 and at most 86400"),
+    ({"TLS_ASSIST_TIMEOUT_S": "nan"}, "TLS_ASSIST_TIMEOUT_S must be a number > 0"),
+    ({"TLS_ASSIST_SERVICE": "127.0.0.1:port"}, "TLS_ASSIST_SERVICE must be host:port"),
+    ({"TLS_ASSIST_SERVICE": "localhost:70000"}, "TLS_ASSIST_SERVICE must be host:port"),
     ({"TLS_ASSIST_HOOK": "carla"}, "TLS_ASSIST_HOOK must be one of"),
     ({"TLS_ASSIST_SET": "lights.relevance"}, "key=value"),
 ])
@@ -121,3 +132,41 @@ def test_runbook_holds_the_generated_tables_and_says_what_cannot_run():
             assert re.search(line, text), mode
     assert (RUNBOOK.parent / "entry" / "tls_assist_agent.py").is_file()
     assert len(SWITCHES) == text.count("| `TLS_ASSIST_") - 1  # every switch once, plus the modes header
+
+
+@pytest.mark.parametrize("values, match", [
+    ({"timeout_s": float("inf")}, "config key 'timeout_s' must be a number > 0 and at most 86400"),
+    ({"budget_ms": 1e12}, "config key 'budget_ms' must be a number > 0 and at most 86400000"),
+    ({"every": 0}, "config key 'every' must be a whole number >= 1"),
+    ({"service": "127.0.0.1:x"}, "config key 'service' must be host:port"),
+])
+def test_bad_file_values_name_the_key(values, match):
+    with pytest.raises(SettingsError, match=match):
+        Settings.resolve(values, environ={})
+
+
+def test_direct_settings_name_key_and_variable():
+    with pytest.raises(SettingsError, match=r"every \(TLS_ASSIST_EVERY\) must be a whole number >= 1, got 0"):
+        Settings(every=0)
+    with pytest.raises(SettingsError, match=r"timeout_s \(TLS_ASSIST_TIMEOUT_S\) must be a number > 0"):
+        Settings(timeout_s=float("inf"))
+    assert Settings(timeout_s=86400, budget_ms=86400000, max_tokens=0).timeout_s == 86400.0  # the limits themselves
+
+
+@pytest.mark.parametrize("address, usable", [
+    ("127.0.0.1:8765", True), ("http://localhost:9000/", True), (":7000", True), ("localhost", True),
+    ("host:", False), ("host:abc", False), ("host:0", False), ("host:65536", False),
+])
+def test_the_service_address_is_checked_by_the_rules_the_client_reads_it_with(address, usable):
+    from tls_assist.integrations.client import parse_address
+    from tls_assist.integrations.settings import check_address
+
+    assert check_address(address) is usable
+    if usable:
+        parse_address(address)
+        assert Settings.resolve({}, environ={"TLS_ASSIST_SERVICE": address}).service == address
+    else:
+        with pytest.raises(ValueError, match="host:port"):
+            parse_address(address)
+        with pytest.raises(SettingsError, match="TLS_ASSIST_SERVICE must be host:port"):
+            Settings.resolve({}, environ={"TLS_ASSIST_SERVICE": address})

@@ -128,8 +128,9 @@ def test_failing_stage_and_missing_camera_never_crash(tmp_path, monkeypatch, cap
     ids = {"front": "tls_assist_front", "left": "tls_assist_left", "right": "tls_assist_right"}
     controls = drive(agent, 2, ids)
     assert all(isinstance(c, carla.VehicleControl) for c in controls)
-    assert agent.tls_assist_stats["exception"] == 2
-    assert sum("failed with an exception" in r.getMessage() for r in caplog.records) == 1
+    # the pipeline answers a failing detector with an error for that frame: no message, counted, logged once
+    assert agent.tls_assist_stats["failed"] == 2
+    assert sum("gave no usable result" in r.getMessage() for r in caplog.records) == 1
     # no camera at all in input_data: still a control, counted
     control = agent.run_step({"speed": (5, {"speed": 0.0})}, 0.3)
     assert isinstance(control, carla.VehicleControl)
@@ -249,3 +250,23 @@ def test_shipped_model_through_the_wrapper(tmp_path, monkeypatch):
     assert stats["runs"] == len(example_paths())
     assert stats["exception"] == stats["failed"] == stats["timeout"] == stats["busy"] == 0
     agent.destroy()
+
+
+def test_input_data_that_is_not_a_dict_never_raises_in_the_wrapper(tmp_path, monkeypatch):
+    agent = build(tmp_path, monkeypatch, "generic", always(*RED))
+    agent.sensors()
+    seen = []
+    agent._tls_wrapped.run_step = lambda data, timestamp: (seen.append(data), "control")[1]
+    assert agent.run_step(None, 0.1) == "control"  # handed on as it came: the wrapped agent's to judge
+    assert seen == [None] and agent._tls_notice.message == "" and agent.tls_assist_stats["no_front"] == 1
+
+
+def test_a_tick_without_a_front_camera_is_not_followed_by_the_light_before_it(tmp_path, monkeypatch):
+    agent = build(tmp_path, monkeypatch, "generic", always(*RED), every=2)
+    agent.sensors()
+    ids = {"front": "tls_assist_front", "left": "tls_assist_left", "right": "tls_assist_right"}
+    drive(agent, 2, ids)  # a run, then a skipped tick handing it on
+    agent.run_step({"speed": (1002, {"speed": 3.0})}, 0.1)  # the front camera dropped out
+    drive(agent, 1, ids, start=3)  # a skipped tick: hands on the blind one, not the red light
+    assert [m for _, m in agent._tls_wrapped.notices] == ["Red light ahead, stop the vehicle!"] * 2 + ["", ""]
+    assert agent._tls_engine.current.message == ""

@@ -34,6 +34,7 @@ import importlib.util
 import logging
 import os
 import sys
+from collections.abc import Mapping
 
 from tls_assist.integrations import bevdriver, lmdrive
 from tls_assist.integrations.client import Notice
@@ -254,12 +255,18 @@ class TlsAssistAgent(AutonomousAgent):
             LOG.warning("%s (logged once)", text)
 
     def _tls_tick(self, input_data):
-        """This tick's Notice from the cameras; never raises."""
+        """This tick's Notice from the cameras; never raises. A tick that cannot be run (no front camera, a bug)
+        still replaces the engine's current notice (``engine.blind_tick``), so no earlier message is handed on."""
         engine = self._tls_engine
         try:
             if self._tls_plan is None:
                 self.sensors()
             plan = self._tls_plan
+            if not isinstance(input_data, Mapping):
+                self._tls_counts["no_front"] += 1
+                self._tls_once("no_input", "tls-assist: input_data is %s, not the leaderboard's dict; no message"
+                               % type(input_data).__name__)
+                return engine.blind_tick("input_data is not a dict", kind=None)
             views = {}
             for view in ("front", "left", "right"):
                 sensor_id = plan.ids.get(view)
@@ -268,14 +275,14 @@ class TlsAssistAgent(AutonomousAgent):
                 self._tls_counts["no_front"] += 1
                 self._tls_once("no_front", "tls-assist: input_data has no usable front camera (%r); no message"
                                % (plan.ids.get("front"),))
-                return Notice.failed("no front camera in input_data")
+                return engine.blind_tick("no front camera in input_data", kind=None)
             notice = engine.tick(views["front"], views["left"], views["right"],
                                  source="frame %d" % frame_id(input_data, plan.ids.get("front")))
             notice.frame = frame_id(input_data, plan.ids.get("front"))
             return notice
         except Exception as exc:
-            engine.count_failure("exception", "%s: %s" % (type(exc).__name__, exc))
-            return Notice.failed("%s: %s" % (type(exc).__name__, exc))
+            error = "%s: %s" % (type(exc).__name__, exc)
+            return engine.blind_tick(error, kind="exception")
 
     def run_step(self, input_data, timestamp):
         wrapped = self._tls_wrapped
@@ -285,12 +292,15 @@ class TlsAssistAgent(AutonomousAgent):
         self._tls_notice = notice
         plan = self._tls_plan
         data = input_data
-        if plan is not None and plan.added:
-            data = dict((k, v) for k, v in input_data.items() if k not in plan.added)
+        if isinstance(input_data, Mapping):
+            if plan is not None and plan.added:
+                data = dict((k, v) for k, v in input_data.items() if k not in plan.added)
+            if self._tls_hook == "generic":
+                if data is input_data:
+                    data = dict(input_data)
+                data[NOTICE_KEY] = (notice.frame, notice.message)
+        # else: not the leaderboard's dict; handed on to the wrapped agent as it came (logged in _tls_tick)
         if self._tls_hook == "generic":
-            if data is input_data:
-                data = dict(input_data)
-            data[NOTICE_KEY] = (notice.frame, notice.message)
             callback = getattr(wrapped, HOOK_METHOD, None)
             if callback is not None:
                 try:

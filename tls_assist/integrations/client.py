@@ -37,7 +37,10 @@ LOG = logging.getLogger("tls_assist.client")
 DEFAULT_ADDRESS = "127.0.0.1:8765"
 API = "/v1"
 CHANNELS = {"rgb": 3, "bgr": 3, "bgra": 4, "rgba": 4}
-FAILURE_KINDS = ("down", "timeout", "bad_reply", "error_reply", "bad_frame")
+FAILURE_KINDS = ("down", "timeout", "bad_reply", "error_reply", "bad_frame", "client_error")
+#: the longest socket timeout a client takes (one day); ``socket`` itself overflows beyond about 9.2e9 s, and a
+#: per-request timeout of more than a day is a mistake, not a setting
+MAX_TIMEOUT_S = 86400.0
 
 
 class ServiceError(Exception):
@@ -52,12 +55,14 @@ class ServiceError(Exception):
 class Notice(object):
     """The outcome of one tick: ``message`` ('' = nothing to say), the validated ``light`` state and ``sign``,
     ``parts`` (shorter alternatives of the message, best first: its light and sign sentences and the phrase
-bank's shortest wordings), and ``ok``/``error`` for failures."""
+    bank's shortest wordings), ``ok``/``error`` for failures, and ``notes``: what was left out of the input
+    (e.g. a side view that could not be used, dropped so that the front view was used alone)."""
 
-    __slots__ = ("message", "light", "sign", "parts", "frame", "error", "ok", "latency_ms", "view", "stale")
+    __slots__ = ("message", "light", "sign", "parts", "frame", "error", "ok", "latency_ms", "view", "stale",
+                 "notes")
 
     def __init__(self, message="", light="none", sign="none", parts=(), frame=-1, error=None, ok=True,
-                 latency_ms=0.0, view="", stale=False):
+                 latency_ms=0.0, view="", stale=False, notes=()):
         self.message = message
         self.light = light
         self.sign = sign
@@ -68,6 +73,7 @@ bank's shortest wordings), and ``ok``/``error`` for failures."""
         self.latency_ms = latency_ms
         self.view = view
         self.stale = stale  # handed on from an earlier run (every k-th tick)
+        self.notes = tuple(notes)
 
     @classmethod
     def failed(cls, error, frame=-1, latency_ms=0.0):
@@ -101,7 +107,7 @@ bank's shortest wordings), and ``ok``/``error`` for failures."""
                    ok=error is None, latency_ms=float(latency), view=str(data.get("view", "")))
 
     def to_dict(self):
-        return {name: (list(getattr(self, name)) if name == "parts" else getattr(self, name))
+        return {name: (list(getattr(self, name)) if name in ("parts", "notes") else getattr(self, name))
                 for name in self.__slots__}
 
     def __repr__(self):
@@ -138,12 +144,29 @@ def parse_address(address):
     try:
         port_number = int(port)
     except ValueError:
-        raise ValueError("service address must be host:port, got %r" % (address,))
+        port_number = -1
+    if not 0 < port_number < 65536:
+        raise ValueError("service address must be host:port with a port 1-65535, got %r" % (address,))
     return host or "127.0.0.1", port_number
 
 
+def check_seconds(name, value, allow_zero=False):
+    """``value`` as a float number of seconds in (0, MAX_TIMEOUT_S] ([0, ...] with ``allow_zero``); ValueError
+    naming ``name`` otherwise (inf, nan, negative, or longer than a day, which ``socket`` may not even accept)."""
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        out = float("nan")
+    low_ok = (out >= 0) if allow_zero else (out > 0)
+    if isinstance(value, bool) or not (low_ok and out <= MAX_TIMEOUT_S):
+        raise ValueError("%s must be a number of seconds %s 0 and at most %d (one day), got %r"
+                         % (name, ">=" if allow_zero else ">", MAX_TIMEOUT_S, value))
+    return out
+
+
 class TlsAssistClient(object):
-    """A session on ``tls-assist serve``. Thread-safe (one request at a time)."""
+    """A session on ``tls-assist serve``. Thread-safe (one request at a time). The constructor raises ValueError
+    for an unusable address, ``timeout_s`` (finite, > 0, at most MAX_TIMEOUT_S) or ``retry_s``."""
 
     def __init__(self, address=DEFAULT_ADDRESS, session=None, mode="tls", overrides=None, config="",
                  timeout_s=1.0, retry_s=2.0, logger=None):
@@ -154,10 +177,11 @@ class TlsAssistClient(object):
         self.mode = mode
         self.overrides = dict(overrides or {})
         self.config = config or ""
-        self.timeout_s = float(timeout_s)
-        self.retry_s = float(retry_s)
+        self.timeout_s = check_seconds("timeout_s", timeout_s)
+        self.retry_s = check_seconds("retry_s", retry_s, allow_zero=True)
         self.log = logger or LOG
         self.failures = dict((kind, 0) for kind in FAILURE_KINDS)
+        self.dropped_views = {"left": 0, "right": 0}  # side views not sent (unusable); the front was used alone
         self.requests = 0
         self.rig = None  # the service pipeline's camera rig, once the session is open
         self._conn = None
@@ -201,6 +225,12 @@ class TlsAssistClient(object):
             except (OSError, http.client.HTTPException) as exc:
                 self._close_connection()
                 raise ServiceError("down", "%s: %s" % (type(exc).__name__, exc))
+            except Exception as exc:  # e.g. OverflowError from a socket timeout: the connection is half-used
+                self._close_connection()
+                raise ServiceError("client_error", "%s: %s" % (type(exc).__name__, exc))
+            except BaseException:  # KeyboardInterrupt ...: never leave a half-sent request for the next call
+                self._close_connection()
+                raise
         self.requests += 1
         try:
             data = json.loads(raw.decode("utf-8"))
@@ -241,7 +271,8 @@ class TlsAssistClient(object):
         if kind not in self._logged:
             self._logged.add(kind)
             what = {"down": "is unreachable", "timeout": "is too slow", "bad_reply": "sent an unusable reply",
-                    "error_reply": "rejected a request", "bad_frame": "was not asked: a frame is unusable"}[kind]
+                    "error_reply": "rejected a request", "bad_frame": "was not asked: a frame is unusable",
+                    "client_error": "was not asked: the request failed in the client"}[kind]
             self.log.warning("tls-assist service at %s %s (%s); continuing with no message on such ticks "
                              "(logged once, counted in failures[%r])", self.address, what, detail, kind)
 
@@ -280,12 +311,10 @@ class TlsAssistClient(object):
                 return Notice.failed("service unavailable (retrying in %.1f s)" % (self._retry_at - time.monotonic()))
             try:
                 frames = {"front": encode_frame(front, colour_order)}
-                for name, view in (("left", left), ("right", right)):
-                    if view is not None:
-                        frames[name] = encode_frame(view, colour_order)
-            except ValueError as exc:
-                self.record_failure("bad_frame", str(exc))
-                return Notice.failed("frame not sent: %s" % exc)
+            except Exception as exc:  # ValueError for a wrong array; whatever numpy raises on a non-array
+                self.record_failure("bad_frame", "front view: %s" % (exc,))
+                return Notice.failed("frame not sent: front view unusable: %s" % (exc,))
+            notes = self._side_frames(frames, left, right, colour_order)
             body = {"frames": frames, "source": source}
             try:
                 if not self._opened:
@@ -307,9 +336,33 @@ class TlsAssistClient(object):
             except (ValueError, TypeError) as exc:
                 self.record_failure("bad_reply", str(exc))
                 return Notice.failed("unusable reply: %s" % exc)
+            except Exception as exc:  # a bug here must never reach the agent; the next step starts clean
+                self._close_connection()
+                self.record_failure("client_error", "%s: %s" % (type(exc).__name__, exc))
+                return Notice.failed("%s: %s" % (type(exc).__name__, exc))
             self._recovered()
             notice.latency_ms = (time.monotonic() - start) * 1000.0
+            notice.notes = tuple(notes) + notice.notes
             return notice
+
+    def _side_frames(self, frames, left, right, colour_order):
+        """Encode the side views into ``frames``; one that cannot be used is left out (the service then uses the
+        front view alone, as the pipeline does in process), with a note naming it, logged once per view."""
+        notes = []
+        for name, view in (("left", left), ("right", right)):
+            if view is None:
+                continue
+            try:
+                frames[name] = encode_frame(view, colour_order)
+            except Exception as exc:
+                note = "%s view dropped, the front view is used alone: %s" % (name, exc)
+                notes.append(note)
+                self.dropped_views[name] += 1
+                if "dropped_" + name not in self._logged:
+                    self._logged.add("dropped_" + name)
+                    self.log.warning("tls-assist client: %s (logged once, counted in dropped_views[%r])", note,
+                                     name)
+        return notes
 
     def reset(self):
         """Forget the session's temporal state (a new route). True when the service confirmed it."""

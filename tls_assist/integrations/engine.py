@@ -8,13 +8,18 @@ Backends:
 ``NoticeEngine.tick(front, left, right)`` never raises and never blocks longer than the budget: the run happens in
 one worker thread; a run over budget gives no message for that tick (it finishes in the background and the
 result is dropped), and while it is still running later ticks are answered at once with no message ("busy").
-Each kind of failure is logged once and counted in ``stats()``.
+Each kind of failure is logged once and counted in ``stats()``. Every tick replaces ``current`` (what the BEVDriver
+text injector reads), a failed or blind one (``blind_tick``: no front view) with an empty notice, so a light seen
+before is never handed on past a tick that could not see. A side view that cannot be copied is dropped with a note
+(``Notice.notes``, counted as ``dropped_view``): the pipeline then uses the front view alone, as it does in process
+for a side view it cannot use.
 
 Python 3.7 syntax, standard library + numpy (the in-process backend imports the core only when built).
 """
 
 import json
 import logging
+import math
 import queue
 import threading
 import time
@@ -24,6 +29,8 @@ import numpy as np
 from tls_assist.integrations.client import Notice, ServiceError, TlsAssistClient
 
 LOG = logging.getLogger("tls_assist.integrations")
+#: the longest time budget per run (one day, in ms); ``threading`` waits overflow beyond about 9.2e9 s
+MAX_BUDGET_MS = 86400000.0
 
 
 class BackendUnavailable(RuntimeError):
@@ -138,6 +145,37 @@ def _copy(view):
     return None if view is None else np.array(view, copy=True)
 
 
+def copy_views(front, left, right):
+    """(front, left, right, notes): copies of the views (the worker may read them after the tick has returned).
+    A side view that cannot be copied (a ragged tuple, an object whose ``__array__`` fails ...) is dropped, with a
+    note naming it; a front view that cannot be copied raises ValueError naming it."""
+    try:
+        front = _copy(front)
+    except Exception as exc:
+        raise ValueError("front view unusable: %s: %s" % (type(exc).__name__, exc))
+    sides, notes = [], []
+    for name, view in (("left", left), ("right", right)):
+        try:
+            sides.append(_copy(view))
+        except Exception as exc:
+            sides.append(None)
+            notes.append("%s view dropped, the front view is used alone: not an image array (%s: %s)"
+                         % (name, type(exc).__name__, exc))
+    return front, sides[0], sides[1], notes
+
+
+def check_budget_ms(budget_ms):
+    """``budget_ms`` as a float in (0, MAX_BUDGET_MS]; ValueError otherwise (inf, nan, <= 0, over a day)."""
+    try:
+        out = float(budget_ms)
+    except (TypeError, ValueError):
+        out = float("nan")
+    if isinstance(budget_ms, bool) or math.isnan(out) or not 0 < out <= MAX_BUDGET_MS:
+        raise ValueError("budget_ms must be a number > 0 and at most %d (one day), got %r"
+                         % (MAX_BUDGET_MS, budget_ms))
+    return out
+
+
 class NoticeEngine(object):
     """Runs ``backend.step`` every ``every``-th tick within ``budget_ms``; ``tick`` returns a Notice."""
 
@@ -146,16 +184,18 @@ class NoticeEngine(object):
         "busy": "a tls-assist run was still busy at the next run; such ticks get no message",
         "exception": "a tls-assist run failed with an exception; such ticks get no message",
         "failed": "a tls-assist run gave no usable result; such ticks get no message",
+        "dropped_view": "a tls-assist side view could not be used and was dropped; such ticks use the front view "
+                        "alone",
     }
 
     def __init__(self, backend, every=1, budget_ms=1000.0, hold=True, record="", logger=None):
         self.backend = backend
         self.every = max(1, int(every))
-        self.budget_s = float(budget_ms) / 1000.0
+        self.budget_s = check_budget_ms(budget_ms) / 1000.0
         self.hold = hold
         self.log = logger or LOG
         self.counts = dict((k, 0) for k in ("ticks", "runs", "skipped", "messages", "timeout", "busy",
-                                            "exception", "failed"))
+                                            "exception", "failed", "dropped_view"))
         self._latency_sum = 0.0
         self._latency_max = 0.0
         self._ok_runs = 0
@@ -180,6 +220,23 @@ class NoticeEngine(object):
         except Exception as exc:  # a bug here must never reach the agent
             self.count_failure("exception", "%s: %s" % (type(exc).__name__, exc))
             notice = Notice.failed("%s: %s" % (type(exc).__name__, exc))
+            self._last = notice  # what the text injector reads: never the light of an earlier tick
+        self._write(notice, source)
+        return notice
+
+    def blind_tick(self, error, kind="failed", detail=None, source=""):
+        """A tick whose input cannot be run at all (no front view): counted as a tick (the every-k-th cadence
+        follows the simulator's ticks), no run; its empty, failed notice replaces ``current``, so the message of
+        an earlier tick is not handed on. ``kind`` (a failure kind, or None when the caller counts it) is counted
+        with ``detail`` (default: ``error``). Returns the notice; never raises."""
+        notice = Notice.failed(error)
+        try:
+            self.counts["ticks"] += 1
+            if kind:
+                self.count_failure(kind, detail or error)
+        except Exception:  # pragma: no cover - counting never matters more than the tick
+            pass
+        self._last = notice
         self._write(notice, source)
         return notice
 
@@ -189,7 +246,7 @@ class NoticeEngine(object):
             self.counts["skipped"] += 1
             last = self._last
             return Notice(last.message, last.light, last.sign, last.parts, last.frame, last.error, last.ok,
-                          0.0, last.view, stale=True)
+                          0.0, last.view, stale=True, notes=last.notes)
         if self._job is not None and not self._job.done.is_set():
             age_ms = (time.monotonic() - self._job.started) * 1000.0
             self.count_failure("busy", "previous run started %.0f ms ago" % age_ms)
@@ -198,8 +255,16 @@ class NoticeEngine(object):
         if self._worker is None or not self._worker.is_alive():
             self._worker = _Worker()
             self._worker.start()
+        try:
+            front, left, right, notes = copy_views(front, left, right)
+        except ValueError as exc:  # the front view: nothing to fall back to
+            self.count_failure("failed", str(exc))
+            self._last = Notice.failed(str(exc))
+            return self._last
+        for note in notes:
+            self.count_failure("dropped_view", note)
         self.counts["runs"] += 1
-        job = _Job(self.backend.step, (_copy(front), _copy(left), _copy(right)), {"source": source})
+        job = _Job(self.backend.step, (front, left, right), {"source": source})
         self._job = job
         started = time.monotonic()
         self._worker.jobs.put(job)
@@ -220,6 +285,9 @@ class NoticeEngine(object):
             return self._last
         elapsed = (time.monotonic() - started) * 1000.0
         notice.latency_ms = elapsed
+        for note in notice.notes:  # the backend's own (the service client drops side views it cannot send)
+            self.count_failure("dropped_view", note)
+        notice.notes = tuple(notes) + tuple(notice.notes)
         if not notice.ok:
             self.count_failure("failed", notice.error)
             self._last = notice
@@ -245,7 +313,8 @@ class NoticeEngine(object):
         return notice
 
     def count_failure(self, kind, detail):
-        """Count one failure of ``kind`` (timeout, busy, exception, failed); the first of each kind is logged."""
+        """Count one failure of ``kind`` (timeout, busy, exception, failed, dropped_view); the first of each kind
+        is logged."""
         self.counts[kind] += 1
         if kind not in self._logged:
             self._logged.add(kind)
@@ -262,6 +331,8 @@ class NoticeEngine(object):
             line = {"tick": self.counts["ticks"] - 1, "source": source, "message": notice.message,
                     "light": notice.light, "sign": notice.sign, "ok": notice.ok, "error": notice.error,
                     "stale": notice.stale, "latency_ms": round(notice.latency_ms, 2)}
+            if notice.notes:
+                line["notes"] = list(notice.notes)
             self._record.write(json.dumps(line) + "\n")
             self._record.flush()
         except (OSError, ValueError) as exc:

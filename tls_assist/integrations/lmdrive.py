@@ -55,11 +55,13 @@ class LMDriveNotice(object):
             front = tick_data.get("rgb_front")
             left = tick_data.get("rgb_left")
             right = tick_data.get("rgb_right")
-        except AttributeError:
+        except Exception:  # not a dict (None, a list ...), or a mapping that fails
             front = left = right = None
         if front is None:
-            self.engine.count_failure("failed", "tick_data has no 'rgb_front'")
-            return ""
+            # a tick that could not see: it replaces the engine's current notice (what BEVDriver's text input
+            # gets), so the light of an earlier tick is not handed on
+            return self.engine.blind_tick("no front view in tick_data", "failed",
+                                          "tick_data has no 'rgb_front'").message
         return self.engine.tick(front, left, right).message
 
     __call__ = traffic_notice

@@ -39,11 +39,20 @@ class SettingsError(ValueError):
     """A switch with a value that cannot be used; the message names the variable and what it accepts."""
 
 
-class Switch(object):
-    __slots__ = ("key", "default", "kind", "meaning", "choices")
+#: a day: the largest time budget / client timeout taken (``socket`` and ``threading`` overflow beyond about
+#: 9.2e9 s, and a limit of more than a day per tick is a mistake, not a setting)
+ONE_DAY_S = 86400
 
-    def __init__(self, key, default, kind, meaning, choices=None):
+
+class Switch(object):
+    """``minimum`` (int switches: the smallest whole number taken) and ``maximum`` (float switches: the largest
+    number taken; they must be > 0) say what a value may be."""
+
+    __slots__ = ("key", "default", "kind", "meaning", "choices", "minimum", "maximum", "limit_note")
+
+    def __init__(self, key, default, kind, meaning, choices=None, minimum=0, maximum=None, limit_note=""):
         self.key, self.default, self.kind, self.meaning, self.choices = key, default, kind, meaning, choices
+        self.minimum, self.maximum, self.limit_note = minimum, maximum, limit_note
 
     @property
     def env(self):
@@ -59,13 +68,15 @@ SWITCHES = (
     Switch("phrases", "", "str", "phrase bank `paper` or `lmdrive`; empty = `lmdrive` for the lmdrive and "
                                  "bevdriver hooks, else the config's"),
     Switch("every", 1, "int", "run the pipeline every k-th tick (the leaderboard ticks at 20 Hz); between runs "
-                              "the last message is handed on"),
+                              "the last message is handed on", minimum=1),
     Switch("budget_ms", 1000.0, "float", "time budget per run; a slower or failing run gives no message for that "
-                                         "tick, is logged once and counted, and never blocks the next tick"),
-    Switch("service", "", "str", "`host:port` of `tls-assist serve`; empty = run the pipeline in this process "
-                                 "(needs Python 3.11 and tls-assist's dependencies)"),
+                                         "tick, is logged once and counted, and never blocks the next tick",
+           maximum=ONE_DAY_S * 1000, limit_note="one day"),
+    Switch("service", "", "address", "`host:port` of `tls-assist serve`; empty = run the pipeline in this "
+                                     "process (needs Python 3.11 and tls-assist's dependencies)"),
     Switch("timeout_s", 1.0, "float", "client timeout per request to the service; on timeout or when the "
-                                      "service is down: no message (logged once)"),
+                                      "service is down: no message (logged once)",
+           maximum=ONE_DAY_S, limit_note="one day; a socket takes no more than about 9.2e9 s"),
     Switch("hook", "auto", "choice", "how the message reaches the wrapped agent: `lmdrive` (its notice path), "
                                      "`bevdriver` (appended to the text input), `generic` (input_data key and "
                                      "`on_tls_assist_notice`); auto = by the agent's class", HOOKS),
@@ -97,6 +108,39 @@ def parse_overrides(text):
     return out
 
 
+def check_address(text):
+    """True when ``text`` is an address the service client takes: ``host:port``, ``http://host:port``, ``:port``
+    or ``host`` (port 8765), with a port 1-65535 (the rules of ``client.parse_address``)."""
+    text = str(text).strip()
+    if "://" in text:
+        text = text.split("://", 1)[1]
+    host, sep, port = text.rstrip("/").rpartition(":")
+    if not sep:
+        return True
+    try:
+        return 0 < int(port) < 65536
+    except ValueError:
+        return False
+
+
+def _need(switch):
+    """What a switch accepts, for its error message."""
+    if switch.kind == "int":
+        return "a whole number >= %d" % switch.minimum
+    if switch.kind == "float":
+        if switch.maximum is None:
+            return "a number > 0"
+        note = " (%s)" % switch.limit_note if switch.limit_note else ""
+        return "a number > 0 and at most %s%s" % (_number(switch.maximum), note)
+    if switch.kind == "address":
+        return "host:port of `tls-assist serve` (e.g. 127.0.0.1:8765, port 1-65535) or empty"
+    return switch.kind
+
+
+def _number(value):
+    return "%d" % value if float(value) == int(value) else "%g" % value
+
+
 def _coerce(switch, value, origin):
     if value is None:
         return switch.default
@@ -105,14 +149,14 @@ def _coerce(switch, value, origin):
             if isinstance(value, bool) or float(value) != int(float(value)):
                 raise ValueError
             out = int(float(value))
-            if out < 0:
+            if out < switch.minimum:
                 raise ValueError
             return out
         if switch.kind == "float":
             if isinstance(value, bool):
                 raise ValueError
             out = float(value)
-            if not out > 0:
+            if not out > 0 or (switch.maximum is not None and not out <= switch.maximum):  # nan, inf, 1e400 ...
                 raise ValueError
             return out
         if switch.kind == "overrides":
@@ -124,12 +168,13 @@ def _coerce(switch, value, origin):
             out = out.lower()
             if out not in switch.choices:
                 raise SettingsError("%s must be one of %s, got %r" % (origin, ", ".join(switch.choices), value))
+        if switch.kind == "address" and out and not check_address(out):
+            raise ValueError
         return out
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:  # OverflowError: int(float("1e400"))
         if isinstance(exc, SettingsError):
             raise
-        need = {"int": "a whole number >= 0", "float": "a number > 0"}.get(switch.kind, switch.kind)
-        raise SettingsError("%s must be %s, got %r" % (origin, need, value))
+        raise SettingsError("%s must be %s, got %r" % (origin, _need(switch), value))
 
 
 class Settings(object):
@@ -141,9 +186,7 @@ class Settings(object):
             raise SettingsError("unknown TLS-Assist setting(s) %s; known: %s"
                                 % (", ".join(sorted(unknown)), ", ".join(SWITCH_BY_KEY)))
         for key, switch in SWITCH_BY_KEY.items():
-            setattr(self, key, _coerce(switch, values.get(key), key))
-        if self.every < 1:
-            raise SettingsError("every (TLS_ASSIST_EVERY) must be >= 1, got %r" % self.every)
+            setattr(self, key, _coerce(switch, values.get(key), "%s (%s)" % (key, switch.env)))
 
     @classmethod
     def resolve(cls, file_values=None, environ=None):
