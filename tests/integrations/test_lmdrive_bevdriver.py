@@ -54,6 +54,13 @@ def test_string_changes_only_with_the_validated_state_so_lmdrive_inserts_once_pe
     assert insertions[0] in PHRASE_BANKS["lmdrive"]["lights"]["red"]
 
 
+class GroundTruthPlanner:
+    """LMDrive's instruction planner, as far as the hooks see it."""
+
+    def traffic_notice(self, tick_data):
+        return "ground truth"
+
+
 def test_passive_modes_and_bad_tick_data():
     gt = LMDriveNotice(Settings(mode="gt"), original=lambda data: "Red light ahead.")
     assert gt.engine is None and gt.traffic_notice({}) == "Red light ahead."
@@ -64,13 +71,9 @@ def test_passive_modes_and_bad_tick_data():
 
 
 def test_patch_before_and_after_init():
-    class Planner:
-        def traffic_notice(self, tick_data):
-            return "ground truth"
-
     class Agent:
         def _init(self):
-            self._instruction_planner = Planner()
+            self._instruction_planner = GroundTruthPlanner()
 
     agent = Agent()
     notice = install(agent, drop_in(always(*RED)))
@@ -192,17 +195,13 @@ def test_install_uses_the_models_tokenizer_when_it_has_one():
 
 
 def test_attach_runs_the_pipeline_from_the_planner_call():
-    class Planner:
-        def traffic_notice(self, tick_data):
-            return "ground truth"
-
     class Agent:
         def __init__(self):
             self.net = FakeNet()
             self.curr_instruction = "Drive safely."
 
         def _init(self):
-            self._instruction_planner = Planner()
+            self._instruction_planner = GroundTruthPlanner()
 
         def run_step(self, tick):
             self._instruction_planner.traffic_notice(tick)
@@ -242,14 +241,10 @@ BLIND_TICKS = [
 
 @pytest.mark.parametrize("second, script", [(t, s) for _, t, s in BLIND_TICKS], ids=[n for n, _, _ in BLIND_TICKS])
 def test_bevdriver_attach_stops_injecting_a_light_after_a_tick_that_could_not_see(second, script):
-    class Planner:
-        def traffic_notice(self, tick_data):
-            return "ground truth"
-
     class Agent:
         def __init__(self):
             self.net = FakeNet()
-            self._instruction_planner = Planner()
+            self._instruction_planner = GroundTruthPlanner()
 
         def run_step(self, tick):
             self._instruction_planner.traffic_notice(tick)
