@@ -107,6 +107,12 @@ def frame_object(**changes):
     return frame
 
 
+def encoded(hw, suffix):
+    """A PNG / JPEG frame object of a black image of ``hw`` pixels."""
+    ok, data = cv2.imencode(suffix, np.zeros((*hw, 3), np.uint8))
+    return {"encoding": suffix.lstrip("."), "data": base64.b64encode(data.tobytes()).decode()}
+
+
 BAD_STEPS = [
     (b"not json", 400, "bad_json"),
     (b"[1, 2]", 400, "bad_json"),
@@ -122,6 +128,9 @@ BAD_STEPS = [
     ({"frames": {"front": frame_object(encoding="webp")}}, 400, "bad_frame"),
     ({"frames": {"front": frame_object(encoding="png")}}, 400, "bad_frame"),
     ({"frames": {"front": frame_object()}, "source": 5}, 400, "bad_request"),
+    # a small file that declares more pixels than a frame may have is refused before it is decoded
+    ({"frames": {"front": encoded((100, 9000), ".png")}}, 400, "bad_frame"),
+    ({"frames": {"front": encoded((9000, 100), ".jpeg")}}, 400, "bad_frame"),
 ]
 
 
@@ -137,6 +146,9 @@ def test_bad_requests_get_clear_errors_and_the_service_keeps_running():
             ("POST", "/v1/sessions/nope/step", {"frames": {"front": frame_object()}}, 404, "unknown_session"),
             ("POST", "/v1/sessions/bad%20id", {}, 400, "bad_session_id"),
             ("POST", "/v1/sessions/s2", {"mode": "off"}, 400, "bad_request"),
+            ("POST", "/v1/sessions/s2", {"mode": ["tls"]}, 400, "bad_request"),
+            ("POST", "/v1/sessions/s2", {"mode": {"a": 1}}, 400, "bad_request"),
+            ("PUT", "/v1/sessions/s1", {}, 501, "not_implemented"),
             ("POST", "/v1/sessions/s2", {"mode": "tls", "overrides": ["x"]}, 400, "bad_request"),
             ("POST", "/v1/sessions/s2", {"mode": "tls", "overrides": {"lights.nope": 1}}, 400, "bad_config"),
             ("POST", "/v1/sessions/s1", {"mode": "tsr"}, 409, "session_conflict"),
@@ -158,6 +170,44 @@ def test_bad_requests_get_clear_errors_and_the_service_keeps_running():
                                     {"frames": {"front": encode_frame(views()[0], "bgr")}})
         assert status == 200 and reply["message"] == "Red light ahead, stop the vehicle!"
         assert raw_request(address, "GET", "/health")[1]["status"] == "ok"
+
+
+def test_a_negative_content_length_and_a_fallback_are_answered_in_json():
+    with running_service(always(*RED)) as (address, state):
+        assert raw_request(address, "POST", "/v1/sessions/s1", {"mode": "tls"})[0] == 200
+        status, reply = raw_request(address, "POST", "/v1/sessions/s1/step", b"{}",
+                                    headers={"Content-Length": "-5"})
+        assert (status, reply["error"]["code"]) == (400, "bad_request") and "negative" in reply["error"]["message"]
+        front, left, right = views()
+        frames = {"front": encode_frame(front, "bgr"), "left": encode_frame(left[:200], "bgr"),
+                  "right": encode_frame(right, "bgr")}
+        status, reply = raw_request(address, "POST", "/v1/sessions/s1/step", {"frames": frames})
+        assert status == 200 and reply["view"] == "fallback" and reply["error"] is None
+        assert any("left" in reason for reason in reply["reasons"])  # why it was not stitched
+
+
+def test_a_model_the_request_names_that_cannot_load_is_the_requests_mistake(tmp_path):
+    from tls_assist.integrations.service import RequestError, ServiceState
+
+    with pytest.raises(RequestError) as info:
+        ServiceState().open("s1", {"overrides": {"detection.light_model": str(tmp_path / "none.onnx"),
+                                                 "detection.sign_model": str(tmp_path / "none.onnx")}})
+    assert (info.value.status, info.value.code) == (400, "model_error") and "none.onnx" in info.value.message
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--port", "99999"], "--port must lie in 0..65535"),
+    (["--port", "-1"], "--port must lie in 0..65535"),
+    (["--max-sessions", "0"], "--max-sessions must be >= 1"),
+    (["--idle-timeout", "nan"], "--idle-timeout must be a number > 0"),
+    (["--max-body-mb", "-1"], "--max-body-mb must be a number > 0"),
+])
+def test_serve_refuses_unusable_settings_before_starting(capsys, args, message):
+    from tls_assist.cli.main import main
+
+    assert main(["serve", "--no-preload", *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
 
 
 def test_png_frames_and_a_failing_detector():

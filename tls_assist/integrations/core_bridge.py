@@ -85,6 +85,8 @@ def notice_record(result: FrameResult, config: PipelineConfig) -> dict[str, Any]
         "sign": result.sign,
         "parts": message_parts(result, config),
         "view": result.view,
+        # why a frame was not stitched or was brightened: a fallback is otherwise unexplained to a remote agent
+        "reasons": [r for r in result.reasons if r.startswith("preprocessing:")],
         "timings_ms": {k: round(v, 3) for k, v in result.timings_ms.items()},
         "error": result.error,
     }

@@ -29,6 +29,7 @@ import binascii
 import dataclasses
 import json
 import logging
+import math
 import re
 import sys
 import threading
@@ -80,6 +81,24 @@ class _LockedDetector:
             return self.detector.detect(image)
 
 
+#: JPEG start-of-frame markers (baseline, progressive, lossless ...): the ones that carry the image size
+_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+
+
+def encoded_size(raw: bytes) -> tuple[int, int] | None:
+    """(height, width) a PNG or JPEG file declares, read from its header before anything is decoded (a small
+    file may declare gigapixels); None when the header does not say."""
+    if raw[:8] == b"\x89PNG\r\n\x1a\n" and len(raw) >= 24:
+        return int.from_bytes(raw[20:24], "big"), int.from_bytes(raw[16:20], "big")
+    i = 2 if raw[:2] == b"\xff\xd8" else len(raw)
+    while i + 9 <= len(raw) and raw[i] == 0xFF:
+        marker = raw[i + 1]
+        if marker in _JPEG_SOF:
+            return int.from_bytes(raw[i + 5:i + 7], "big"), int.from_bytes(raw[i + 7:i + 9], "big")
+        i += 2 + int.from_bytes(raw[i + 2:i + 4], "big")
+    return None
+
+
 def decode_frame(name: str, obj: Any) -> np.ndarray:
     """A request's frame object -> H x W x 3 uint8 RGB; RequestError (400 bad_frame) naming what is wrong."""
     def bad(text: str) -> RequestError:
@@ -98,9 +117,15 @@ def decode_frame(name: str, obj: Any) -> np.ndarray:
     except (binascii.Error, ValueError):
         raise bad("'data' is not valid base64") from None
     if encoding != "raw":
+        declared = encoded_size(raw)
+        if declared is not None and not (0 < declared[0] <= MAX_SIDE and 0 < declared[1] <= MAX_SIDE):
+            raise bad(f"the {encoding.upper()} image is {declared[0]} x {declared[1]}; sides 1..{MAX_SIDE} are taken")
         image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
         if image is None:
             raise bad(f"'data' is not a decodable {encoding.upper()} image")
+        if max(image.shape[:2]) > MAX_SIDE:  # a header the check above could not read
+            raise bad(f"the {encoding.upper()} image is {image.shape[0]} x {image.shape[1]}; sides 1..{MAX_SIDE} "
+                      "are taken")
         return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
     shape = obj.get("shape")
     if (not isinstance(shape, list) or len(shape) != 3
@@ -168,7 +193,9 @@ class ServiceState:
 
     # --- sessions --------------------------------------------------------------------------------------------
 
-    def _pipeline(self, mode: str, overrides: dict, config_path: str) -> Pipeline:
+    def _pipeline(self, mode: str, overrides: dict, config_path: str, asked: bool = False) -> Pipeline:
+        """``asked``: the request named the overrides or config, so a model they name that cannot load is the
+        request's mistake (400), not the service's (500)."""
         try:
             config = build_config(mode, overrides, config_path or None, "rgb")
         except TlsAssistError as exc:
@@ -186,7 +213,7 @@ class ServiceState:
                 try:
                     pipeline = Pipeline(config)
                 except TlsAssistError as exc:
-                    raise RequestError(500, "model_error", str(exc)) from None
+                    raise RequestError(400 if asked else 500, "model_error", str(exc)) from None
                 wrappers: dict[int, _LockedDetector] = {}
                 locks: dict[int, threading.Lock] = {}
 
@@ -218,7 +245,7 @@ class ServiceState:
     def open(self, session_id: str, body: Mapping[str, Any]) -> dict[str, Any]:
         self._expire()
         mode = body.get("mode", self.default_mode)
-        if mode not in MODES or mode in PASSIVE_MODES:
+        if not isinstance(mode, str) or mode not in MODES or mode in PASSIVE_MODES:
             active = [m for m in MODES if m not in PASSIVE_MODES]
             raise RequestError(400, "bad_request", f"'mode' must be one of {', '.join(active)}, got {mode!r}")
         overrides = body.get("overrides", {}) or {}
@@ -243,7 +270,7 @@ class ServiceState:
                 raise RequestError(503, "too_many_sessions",
                                    f"{len(self.sessions)} sessions are open (limit {self.max_sessions}); "
                                    "close some (DELETE) or wait for idle ones to expire")
-        pipeline = self._pipeline(mode, overrides, config_path)
+        pipeline = self._pipeline(mode, overrides, config_path, asked=bool(overrides or body.get("config")))
         with self._lock:
             self.sessions[session_id] = Session(session_id, mode, overrides, config_path, pipeline)
         LOG.info("session %s opened (mode %s, overrides %s)", session_id, mode, overrides or "none")
@@ -341,6 +368,12 @@ class Handler(BaseHTTPRequestHandler):
     def _error(self, error: RequestError) -> None:
         self._reply(error.status, {"error": {"code": error.code, "message": error.message}})
 
+    def send_error(self, code: int, message: str | None = None, explain: str | None = None) -> None:
+        """http.server's own errors (a malformed request line, an unsupported method) as JSON too."""
+        self.close_connection = True
+        phrase = self.responses.get(code, ("error",))[0]
+        self._error(RequestError(code, phrase.lower().replace(" ", "_"), message or phrase))
+
     def _body(self) -> dict[str, Any]:
         length = self.headers.get("Content-Length")
         if length is None:
@@ -351,7 +384,10 @@ class Handler(BaseHTTPRequestHandler):
         except ValueError:
             self.close_connection = True
             raise RequestError(400, "bad_request", f"Content-Length {length!r} is not a number") from None
-        if size < 0 or size > self.state.max_body_bytes:
+        if size < 0:
+            self.close_connection = True
+            raise RequestError(400, "bad_request", f"Content-Length {size} is negative")
+        if size > self.state.max_body_bytes:
             if 0 < size <= 16 * self.state.max_body_bytes:  # drain it, so the client reads the reply
                 left = size
                 while left > 0:
@@ -444,6 +480,13 @@ def serve_main(argv: Sequence[str] | None = None) -> int:
                         help="do not load the model at start (by default a missing model fails here, not per route)")
     parser.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
     args = parser.parse_args(list(argv or []))
+    if not 0 <= args.port <= 65535:
+        parser.error(f"--port must lie in 0..65535 (0 = any free port), got {args.port}")
+    if args.max_sessions < 1:
+        parser.error(f"--max-sessions must be >= 1, got {args.max_sessions}")
+    for option, value in (("--idle-timeout", args.idle_timeout), ("--max-body-mb", args.max_body_mb)):
+        if not 0 < value < math.inf:
+            parser.error(f"{option} must be a number > 0, got {value}")
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     state = ServiceState(args.config, args.mode, max_sessions=args.max_sessions, idle_timeout_s=args.idle_timeout,
                          max_body_bytes=int(args.max_body_mb * (1 << 20)))
