@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -11,7 +12,7 @@ from typing import Any, Sequence
 
 from tls_assist.benchmark import paper_models
 from tls_assist.benchmark.frames import METHODS, SOURCE_FOV_DEG
-from tls_assist.errors import ConfigError, TlsAssistError
+from tls_assist.errors import ConfigError, InputError, TlsAssistError
 
 EXIT_OK, EXIT_USAGE = 0, 2
 
@@ -45,6 +46,9 @@ def _threads(text: str) -> tuple[int, ...]:
         values = tuple(int(v) for v in text.split(",") if v.strip())
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers such as 1,2,0, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError(f"expected at least one thread count >= 0, such as 1,2,0 (0 = the backend "
+                                         f"chooses), got {text!r}")
     if any(v < 0 for v in values):
         raise argparse.ArgumentTypeError("thread counts must be >= 0 (0 = the backend chooses)")
     return values
@@ -64,6 +68,70 @@ def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
         except yaml.YAMLError as exc:
             raise ConfigError(f"--variant {key}: value {value!r} is not valid YAML ({exc})") from None
     return text, overrides
+
+
+def _first_existing(path: Path) -> Path:
+    return next(a for a in (path.absolute(), *path.absolute().parents) if a.exists())
+
+
+def check_json_target(json_arg: str | None) -> None:
+    """``--json FILE`` can be written: not a folder, in a folder that exists or can be created (it is created,
+    as before, only when the results are written). Checked before the benchmark runs."""
+    if json_arg in (None, "-"):
+        return
+    out = Path(json_arg)
+    if out.is_dir():
+        raise InputError(f"--json {out} is a folder: give a file path, e.g. {out / 'bench.json'}")
+    existing = _first_existing(out.parent)
+    if not existing.is_dir():
+        raise InputError(f"--json {out}: {existing} is a file, not a folder, so {out.parent} cannot be created; "
+                         "give a path in a folder")
+    if not os.access(existing, os.W_OK) or out.exists() and not os.access(out, os.W_OK):
+        raise InputError(f"--json {out}: no permission to write {out if out.exists() else 'in ' + str(existing)}; "
+                         "give a path you can write")
+
+
+def check_paper_models_dir(folder: Path, build: bool) -> None:
+    """``--paper-models DIR`` is a folder (or, with ``--build-paper-models``, one that can be created there)."""
+    names = " and ".join(m.filename for m in paper_models.PAPER_MODELS)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"--paper-models {folder} is a file, not a folder: give the folder that holds (or, with "
+                         f"--build-paper-models, will hold) {names}")
+    if not build or folder.is_dir() and paper_models.find_paper_models(folder) is not None:
+        return
+    existing = _first_existing(folder)
+    if not existing.is_dir():
+        raise InputError(f"--paper-models {folder}: {existing} is a file, not a folder, so {folder} cannot be "
+                         f"created for --build-paper-models; give a folder path")
+    if not os.access(existing, os.W_OK):
+        raise InputError(f"--paper-models {folder}: no permission to write in {existing} (--build-paper-models "
+                         "writes the models there); give a folder you can write")
+
+
+def bench_inputs(options: Any) -> list[tuple[str, Path | str]]:
+    """Every file the benchmark reads, (what it is, path), for ``refuse_overwriting``: the config file, the
+    frames and their folder, the paper's models and their folder, each run's detector and crop-classifier files."""
+    from tls_assist.benchmark.frames import EXAMPLE_DIR, example_frames
+    from tls_assist.benchmark.run import plan_configs
+    from tls_assist.config import DEFAULT_MODEL, INT8_7BIT_MODEL, INT8_MODEL, SHIPPED, SHIPPED_CLASSIFIERS
+
+    inputs: list[tuple[str, Path | str]] = []
+    if options.config_path:
+        inputs.append(("the --config file", options.config_path))
+    folder = options.frames_dir if options.frames_dir is not None else EXAMPLE_DIR
+    inputs.append(("the --frames-dir folder", folder))
+    inputs += [("an input frame", f) for f in example_frames(options.frames_dir)]
+    inputs.append(("the --paper-models folder", options.paper_models_dir))
+    inputs += [("a paper model file", p) for p in paper_models.paper_model_paths(options.paper_models_dir).values()]
+    inputs += [("a shipped model file", p) for p in (DEFAULT_MODEL, INT8_MODEL, INT8_7BIT_MODEL,
+                                                     *SHIPPED_CLASSIFIERS.values())]
+    plan = plan_configs(options)
+    for config in (plan.base, *plan.threads.values(), *(c for _, _, c in plan.variants)):
+        det = config.detection
+        inputs += [("a detector model file", m) for m in (det.light_model, det.sign_model) if m != SHIPPED]
+        inputs += [("a crop classifier file", c) for c in (det.classifier_file("signs"),
+                                                           det.classifier_file("lights")) if c]
+    return inputs
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -116,9 +184,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from tls_assist.benchmark.run import BenchOptions, run_benchmark
+    from tls_assist.benchmark.run import BenchOptions, check_options, run_benchmark
     from tls_assist.benchmark.table import markdown
-    from tls_assist.cli.main import pipeline_overrides
+    from tls_assist.cli.main import pipeline_overrides, refuse_overwriting
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
@@ -131,11 +199,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         overrides = pipeline_overrides(args)
         if args.imgsz is not None:
             overrides["detection.imgsz"] = args.imgsz
-        if args.build_paper_models and not args.no_paper and not paper_models.training_extra_available() \
-                and paper_models.find_paper_models(args.paper_models) is None:
-            raise ConfigError("--build-paper-models needs the [train] extra (ultralytics, torch, onnx): "
-                              "`pip install -e '.[train]'`, or build them elsewhere with "
-                              "`python -m tls_assist.benchmark.paper_models --out DIR` and pass --paper-models DIR")
         options = BenchOptions(
             frames=args.frames, warmup=args.warmup, paper=not args.no_paper, paper_runs=args.paper_runs,
             paper_warmup=args.paper_warmup, paper_models_dir=args.paper_models,
@@ -144,6 +207,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             stitch_runs=args.stitch_runs, config_path=args.config, overrides=overrides, frames_dir=args.frames_dir,
             method=args.three_view, source_fov_deg=args.source_fov, provider=args.provider,
             command="tls-assist bench " + " ".join(shlex.quote(a) for a in argv))
+        # everything a typo can break, before the minutes of timing: ranges, outputs, inputs, every config
+        check_options(options)
+        check_json_target(args.json)
+        refuse_overwriting({"--json": args.json}, bench_inputs(options))
+        if not args.no_paper:
+            check_paper_models_dir(args.paper_models, args.build_paper_models)
+        if args.build_paper_models and not args.no_paper and not paper_models.training_extra_available() \
+                and paper_models.find_paper_models(args.paper_models) is None:
+            raise ConfigError("--build-paper-models needs the [train] extra (ultralytics, torch, onnx): "
+                              "`pip install -e '.[train]'`, or build them elsewhere with "
+                              "`python -m tls_assist.benchmark.paper_models --out DIR` and pass --paper-models DIR")
         result = run_benchmark(options, log)
     except TlsAssistError as exc:
         print(f"tls-assist bench: error: {exc}", file=sys.stderr)
@@ -160,7 +234,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             Path(args.json).parent.mkdir(parents=True, exist_ok=True)
             Path(args.json).write_text(text + "\n", encoding="utf-8")
         except OSError as exc:
-            print(f"tls-assist bench: error: cannot write --json file {args.json}: {exc.strerror}", file=sys.stderr)
+            print(table, flush=True)  # the finished run's figures are not lost with the file
+            print(f"tls-assist bench: error: cannot write --json file {args.json}: {exc.strerror or exc}; the table "
+                  "above holds the figures (rerun with --json - to get the JSON on stdout)", file=sys.stderr)
             return EXIT_USAGE
         print(table)
         log(f"JSON written to {args.json}")

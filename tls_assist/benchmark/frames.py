@@ -22,6 +22,7 @@ conversion exactly as the agent loop pays it. Building the views is not timed.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
@@ -66,6 +67,19 @@ def example_frames(folder: str | Path | None = None) -> list[Path]:
         raise InputError(f"no *.jpg frames in {folder}: the benchmark needs real CARLA frames "
                          f"(the repository ships them in {EXAMPLE_DIR})")
     return frames
+
+
+def check_source_fov(fov_deg: object, name: str = "source_fov_deg") -> float:
+    """The source camera's horizontal FOV in degrees, a finite number strictly between 0 and 180 (a pinhole
+    camera sees less than a half-space; 0 has no focal length); InputError naming ``name`` otherwise."""
+    try:
+        value = float(fov_deg)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        value = math.nan
+    if isinstance(fov_deg, bool) or not (math.isfinite(value) and 0.0 < value < 180.0):
+        raise InputError(f"{name} must be the source frames' horizontal field of view in degrees, a number "
+                         f"strictly between 0 and 180 (CARLA's default is {SOURCE_FOV_DEG:g}), got {fov_deg!r}")
+    return value
 
 
 def _bgra(bgr: np.ndarray) -> np.ndarray:
@@ -126,6 +140,7 @@ def three_view(source_bgr: np.ndarray, rig: RigConfig | None = None, method: str
     rig = rig or RigConfig()
     if method not in METHODS:
         raise InputError(f"unknown three-view method {method!r}; expected one of {', '.join(METHODS)}")
+    check_source_fov(source_fov_deg)
     for frame in (source_bgr, *(sides or ())):
         _check_frame(frame)
     if method == "crop":
@@ -141,6 +156,7 @@ def three_view(source_bgr: np.ndarray, rig: RigConfig | None = None, method: str
 def coverage(rig: RigConfig | None = None, source_size: tuple[int, int] = (380, 640),
              source_fov_deg: float = SOURCE_FOV_DEG, method: str = "reproject") -> dict[str, float]:
     """Share of each synthetic view's pixels that is real source content (the rest is padding)."""
+    check_source_fov(source_fov_deg)
     cams = _targets(rig or RigConfig(), method)
     h, w = source_size
     dummy = np.zeros((h, w, 3), np.uint8)

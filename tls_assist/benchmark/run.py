@@ -34,8 +34,8 @@ import numpy as np
 from tls_assist.benchmark import machine as machine_info
 from tls_assist.benchmark import paper_models
 from tls_assist.benchmark.compute_floor import compute_floor
-from tls_assist.benchmark.frames import (SOURCE_FOV_DEG, VIEWS, ThreeView, coverage, example_frames,
-                                         load_three_views)
+from tls_assist.benchmark.frames import (METHODS, SOURCE_FOV_DEG, VIEWS, ThreeView, check_source_fov, coverage,
+                                         example_frames, load_three_views)
 from tls_assist.benchmark.stats import summary
 from tls_assist.config import DEFAULT_MODEL, SHIPPED, PipelineConfig, load_config
 from tls_assist.detection import (FocusDetector, LampLookDetector, OnnxDetector, TwoStageDetector, first_pass_input,
@@ -93,6 +93,55 @@ def make_config(options: BenchOptions, extra: Mapping[str, Any] | None = None) -
     delivers CARLA's buffers)."""
     overrides = {**options.overrides, **(extra or {}), "preprocessing.colour_order": "bgra"}
     return load_config(options.config_path, overrides)
+
+
+def _count(option: str, value: Any, least: int, meaning: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < least:
+        raise ConfigError(f"{option} must be a whole number >= {least} ({meaning}), got {value!r}")
+
+
+def check_options(options: BenchOptions) -> None:
+    """Every setting in its range (ConfigError naming the option and what it accepts), checked before any work so
+    that a typo does not cost a finished run."""
+    _count("--frames", options.frames, 1, "timed frames of ours")
+    _count("--warmup", options.warmup, 0, "untimed warm-up frames; 0 = none")
+    _count("--paper-runs", options.paper_runs, 1, "timed frames of the paper configuration")
+    _count("--paper-warmup", options.paper_warmup, 0, "its warm-up frames; 0 = none")
+    if options.variant_frames is not None:
+        _count("--variant-frames", options.variant_frames, 1, "timed frames per thread / provider / variant run; "
+               "leave it out for --frames")
+    _count("--stitch-runs", options.stitch_runs, 1, "runs of the stitching micro-benchmark")
+    if not options.threads:
+        raise ConfigError("--threads needs at least one thread count, e.g. --threads 1,2,0 (0 = the backend "
+                          "chooses)")
+    for t in options.threads:
+        _count("--threads", t, 0, "each a detection.threads setting; 0 = the backend chooses")
+    if options.method not in METHODS:
+        raise ConfigError(f"--three-view must be one of {', '.join(METHODS)}, got {options.method!r}")
+    check_source_fov(options.source_fov_deg, "--source-fov")
+
+
+@dataclass
+class Plan:
+    """The config of every run of ours, built (and so validated) before any phase starts."""
+
+    base: PipelineConfig
+    threads: dict[int, PipelineConfig]
+    variants: list[tuple[str, dict[str, Any], PipelineConfig]]
+
+
+def plan_configs(options: BenchOptions) -> Plan:
+    """Each configuration the benchmark will time for ours: the base (file + --set), one per --threads value
+    and one per --variant; a bad key or value fails here, naming the option, not after minutes of timing."""
+    base = make_config(options)
+    threads = {t: make_config(options, {"detection.threads": t}) for t in dict.fromkeys(options.threads)}
+    variants = []
+    for label, extra in options.variants:
+        try:
+            variants.append((label, extra, make_config(options, extra)))
+        except ConfigError as exc:
+            raise ConfigError(f"--variant {label}: {exc}") from None
+    return Plan(base, threads, variants)
 
 
 def paper_overrides(paths: Mapping[str, Path]) -> dict[str, Any]:
@@ -407,15 +456,15 @@ def run_benchmark(options: BenchOptions, log: Log = _quiet,
     ``ours_detectors`` injects ready detectors for "ours" (tests use a stand-in; the thread sweep and provider
     runs are skipped for injected detectors, which have no sessions of their own).
     """
-    if options.frames < 1 or options.warmup < 0 or options.paper_runs < 1:
-        raise ConfigError("--frames and --paper-runs must be >= 1 and --warmup >= 0")
+    check_options(options)
+    plan = plan_configs(options)  # every run's config checked before the first phase
     machine = machine_info.describe()
     whole = machine_info.CpuMeter()
     head = options.provider
     if head not in machine["backends"]["onnxruntime"]["providers"]:
         raise ConfigError(f"onnxruntime provider {head!r} is not available here; available: "
                           f"{', '.join(machine['backends']['onnxruntime']['providers'])}")
-    base = make_config(options)
+    base = plan.base
     sources = example_frames(options.frames_dir)
     views = load_three_views(sources, base.preprocessing.rig, options.method, options.source_fov_deg)
     result: dict[str, Any] = {
@@ -453,18 +502,15 @@ def run_benchmark(options: BenchOptions, log: Log = _quiet,
     result["process_peak_rss_mb_after_ours"] = machine_info.process_peak_rss_mb()
 
     # 3. threads, providers, variants (own sessions only)
-    vframes = options.variant_frames or options.frames
+    vframes = options.variant_frames if options.variant_frames is not None else options.frames
     vwarm = options.warmup
     threads_rows = []
     if ours_detectors is None:
         for t in options.threads:
-            if t < 0:
-                raise ConfigError(f"--threads values must be >= 0, got {t}")
             if t == base.detection.threads:
                 threads_rows.append({"threads": t, **_short(ours), "same_run_as": "ours"})
                 continue
-            r = _phase(f"ours threads={t}", make_config(options, {"detection.threads": t}), views, vframes, vwarm, log,
-                       provider=head)
+            r = _phase(f"ours threads={t}", plan.threads[t], views, vframes, vwarm, log, provider=head)
             threads_rows.append({"threads": t, **_short(r)})
     result["threads"] = threads_rows
 
@@ -504,10 +550,10 @@ def run_benchmark(options: BenchOptions, log: Log = _quiet,
     result["backends"] = providers
 
     variants = []
-    for label, extra in options.variants:
+    for label, extra, config in plan.variants:
         if ours_detectors is not None:
             break
-        r = _phase(f"ours {label}", make_config(options, extra), views, vframes, vwarm, log, provider=head)
+        r = _phase(f"ours {label}", config, views, vframes, vwarm, log, provider=head)
         variants.append({"variant": label, "overrides": extra, **_short(r)})
     result["variants"] = variants
     result["quantization"] = _other_build(options, base, ours, views, vframes, vwarm, log, head) \
@@ -572,5 +618,5 @@ def run_benchmark(options: BenchOptions, log: Log = _quiet,
     return result
 
 
-__all__ = ["BenchOptions", "run_benchmark", "make_config", "paper_overrides", "concurrent_detectors",
+__all__ = ["BenchOptions", "run_benchmark", "check_options", "plan_configs", "make_config", "paper_overrides", "concurrent_detectors",
            "bench_stitching", "run_pipeline", "detector_breakdown"]
