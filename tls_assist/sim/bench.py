@@ -107,6 +107,18 @@ def run_bench(routes: Sequence[str], agents: Sequence[str] = AGENTS, out_dir: st
     import concurrent.futures
     import multiprocessing
 
+    from tls_assist.sim.routes import get_route
+
+    # names checked here, before any episode: in the workers a typo would surface only after the others ran
+    for route in routes:
+        get_route(route)
+    unknown = [a for a in agents if a not in AGENTS]
+    if unknown:
+        raise KeyError(f"unknown agent {unknown[0]!r}; known: {', '.join(AGENTS)}")
+    if not routes or not agents:
+        raise ValueError("a bench needs at least one route and one agent")
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, list[Any]] = {a: [] for a in agents}
@@ -115,7 +127,7 @@ def run_bench(routes: Sequence[str], agents: Sequence[str] = AGENTS, out_dir: st
         extra.setdefault("detection.threads", 1)
         episode_kwargs = {**episode_kwargs, "pipeline_overrides": extra}
     ctx = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx,
+    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
                                                 max_tasks_per_child=1) as pool:
         futures = {(agent, route): pool.submit(_episode, route, agent, episode_kwargs)
                    for agent in agents for route in routes}

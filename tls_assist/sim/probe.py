@@ -41,6 +41,10 @@ def probe(model: str, distances: Sequence[float] = DISTANCES, light_route: str =
     from tls_assist.sim.world import World
 
     pipeline = Pipeline.from_config(None, **{"detection.light_model": model, "detection.sign_model": model})
+    if save_dir:
+        from pathlib import Path
+
+        Path(save_dir).mkdir(parents=True, exist_ok=True)  # cv2.imwrite writes nothing into a missing folder
     out: dict[str, Any] = {"model": model, "distances_m": list(distances), "frames_per_cell": len(JITTER),
                            "lights": {}, "signs": {}}
     t0 = time.perf_counter()
