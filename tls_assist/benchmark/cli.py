@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shlex
 import sys
 from pathlib import Path
@@ -12,6 +11,7 @@ from typing import Any, Sequence
 
 from tls_assist.benchmark import paper_models
 from tls_assist.benchmark.frames import METHODS, SOURCE_FOV_DEG
+from tls_assist.cli.outputs import check_output_folder
 from tls_assist.errors import ConfigError, InputError, TlsAssistError
 
 EXIT_OK, EXIT_USAGE = 0, 2
@@ -70,27 +70,6 @@ def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
     return text, overrides
 
 
-def _first_existing(path: Path) -> Path:
-    return next(a for a in (path.absolute(), *path.absolute().parents) if a.exists())
-
-
-def check_json_target(json_arg: str | None) -> None:
-    """``--json FILE`` can be written: not a folder, in a folder that exists or can be created (it is created,
-    as before, only when the results are written). Checked before the benchmark runs."""
-    if json_arg in (None, "-"):
-        return
-    out = Path(json_arg)
-    if out.is_dir():
-        raise InputError(f"--json {out} is a folder: give a file path, e.g. {out / 'bench.json'}")
-    existing = _first_existing(out.parent)
-    if not existing.is_dir():
-        raise InputError(f"--json {out}: {existing} is a file, not a folder, so {out.parent} cannot be created; "
-                         "give a path in a folder")
-    if not os.access(existing, os.W_OK) or out.exists() and not os.access(out, os.W_OK):
-        raise InputError(f"--json {out}: no permission to write {out if out.exists() else 'in ' + str(existing)}; "
-                         "give a path you can write")
-
-
 def check_paper_models_dir(folder: Path, build: bool) -> None:
     """``--paper-models DIR`` is a folder (or, with ``--build-paper-models``, one that can be created there)."""
     names = " and ".join(m.filename for m in paper_models.PAPER_MODELS)
@@ -99,13 +78,7 @@ def check_paper_models_dir(folder: Path, build: bool) -> None:
                          f"--build-paper-models, will hold) {names}")
     if not build or folder.is_dir() and paper_models.find_paper_models(folder) is not None:
         return
-    existing = _first_existing(folder)
-    if not existing.is_dir():
-        raise InputError(f"--paper-models {folder}: {existing} is a file, not a folder, so {folder} cannot be "
-                         f"created for --build-paper-models; give a folder path")
-    if not os.access(existing, os.W_OK):
-        raise InputError(f"--paper-models {folder}: no permission to write in {existing} (--build-paper-models "
-                         "writes the models there); give a folder you can write")
+    check_output_folder("--paper-models", folder)  # --build-paper-models writes the models there
 
 
 def bench_inputs(options: Any) -> list[tuple[str, Path | str]]:
@@ -186,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     from tls_assist.benchmark.run import BenchOptions, check_options, run_benchmark
     from tls_assist.benchmark.table import markdown
-    from tls_assist.cli.main import pipeline_overrides, refuse_overwriting
+    from tls_assist.cli.main import pipeline_overrides
+    from tls_assist.cli.outputs import check_output_file, refuse_overwriting
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
@@ -209,7 +183,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             command="tls-assist bench " + " ".join(shlex.quote(a) for a in argv))
         # everything a typo can break, before the minutes of timing: ranges, outputs, inputs, every config
         check_options(options)
-        check_json_target(args.json)
+        if args.json not in (None, "-"):
+            check_output_file("--json", args.json, "bench.json")
         refuse_overwriting({"--json": args.json}, bench_inputs(options))
         if not args.no_paper:
             check_paper_models_dir(args.paper_models, args.build_paper_models)

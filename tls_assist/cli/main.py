@@ -6,10 +6,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from pathlib import Path
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import Callable, Sequence
 
-from tls_assist.errors import InputError, TlsAssistError
+from tls_assist.cli.outputs import refuse_overwriting  # noqa: F401 - where the training commands import it
+from tls_assist.errors import TlsAssistError
 
 EXIT_OK, EXIT_FRAME_ERRORS, EXIT_USAGE = 0, 1, 2
 #: a shell's status for a command stopped by SIGPIPE (128 + 13)
@@ -56,25 +56,6 @@ def pipeline_overrides(args: argparse.Namespace) -> dict:
     if args.phrases:
         overrides["messages.phrases"] = args.phrases
     return overrides
-
-
-def refuse_overwriting(outputs: Mapping[str, str | None], inputs: Iterable[tuple[str, str | Path]]) -> None:
-    """InputError when an output option (its name -> the path given; None or "-" = stdout) is one of the
-    ``inputs`` ((what it is, path): "the input frame", "the model file"...), the same file by any name: the command
-    would overwrite what it reads."""
-    wanted = {option: Path(path) for option, path in outputs.items() if path not in (None, "-")}
-    for what, source in inputs if wanted else ():
-        for option, out in wanted.items():
-            if _same_file(out, Path(source)):
-                raise InputError(f"{option} {out} is {what} {source}: writing there would overwrite it; write the "
-                                 "output somewhere else")
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    try:
-        return os.path.samefile(a, b) if a.exists() and b.exists() else a.resolve() == b.resolve()
-    except (OSError, RuntimeError):  # RuntimeError: a symlink loop
-        return False
 
 
 # command -> (module:function taking argv and returning the exit status, one-line help); imported on use only,

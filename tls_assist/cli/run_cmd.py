@@ -10,8 +10,8 @@ import sys
 from pathlib import Path
 from typing import IO, Iterator, Sequence
 
-from tls_assist.cli.main import (EXIT_FRAME_ERRORS, EXIT_OK, EXIT_USAGE, add_pipeline_options, pipeline_overrides,
-                                 refuse_overwriting)
+from tls_assist.cli.main import EXIT_FRAME_ERRORS, EXIT_OK, EXIT_USAGE, add_pipeline_options, pipeline_overrides
+from tls_assist.cli.outputs import refuse_overwriting
 from tls_assist.config import load_config
 from tls_assist.errors import InputError, TlsAssistError
 from tls_assist.pipeline import Pipeline, parse_replay_record

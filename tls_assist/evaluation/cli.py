@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from tls_assist.cli.main import refuse_overwriting
+from tls_assist.cli.outputs import check_output_file, check_output_folder, refuse_overwriting
 from tls_assist.errors import InputError, TlsAssistError
 
 EXIT_OK, EXIT_TARGETS, EXIT_USAGE = 0, 1, 2
@@ -132,22 +132,6 @@ def _outputs(args: argparse.Namespace) -> list[tuple[str, Path]]:
     return out + ([("--contact-sheets", Path(args.contact_sheets))] if args.contact_sheets else [])
 
 
-def _check_outputs(args: argparse.Namespace) -> None:
-    """The output targets can be written: checked before any work, created (as before) only when written."""
-    for option, out in _outputs(args):
-        if option == "--json" and out.is_dir():
-            raise InputError(f"--json {out} is a folder: give a file path, e.g. {out / 'eval.json'}")
-        if option == "--contact-sheets" and out.exists() and not out.is_dir():
-            raise InputError(f"--contact-sheets {out} is an existing file: give a folder (created if missing)")
-        folder = out.parent if option == "--json" else out
-        existing = next(a for a in (folder.absolute(), *folder.absolute().parents) if a.exists())
-        if not existing.is_dir():
-            raise InputError(f"{option} {out}: {existing} is a file, not a folder, so {folder} cannot be created; "
-                             "give a path in a folder")
-        if not os.access(existing, os.W_OK) or option == "--json" and out.exists() and not os.access(out, os.W_OK):
-            raise InputError(f"{option} {out}: no permission to write in {existing}; give a path you can write")
-
-
 def _classifier(arg: str | None, det: Any, family: str) -> str | None:
     path = det.classifier_file(family, arg)
     if path is not None and not Path(path).is_file():
@@ -196,7 +180,11 @@ def run(args: argparse.Namespace) -> int:
     refuse_overwriting(outputs, [("the --data input", args.data), *(("the model file", m) for m in models),
                                  *([("the --config file", args.config)] if args.config else []),
                                  *(("the crop classifier", c) for c in classifiers)])
-    _check_outputs(args)
+    for option, out in _outputs(args):  # writable, created (as before) only when written
+        if option == "--json":
+            check_output_file(option, str(out), "eval.json")
+        else:
+            check_output_folder(option, out)
     dataset = load_dataset(args.data, args.split, args.names)
     # only files named like an output can be it (a large dataset is not compared file by file)
     names = {out.name for _, out in _outputs(args)} | {Path(os.path.realpath(out)).name for _, out in _outputs(args)}

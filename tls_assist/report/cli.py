@@ -29,7 +29,7 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-from tls_assist.cli.main import refuse_overwriting
+from tls_assist.cli.outputs import refuse_overwriting
 from tls_assist.errors import InputError
 from tls_assist.report.results import Problem, ResultsFile, load_results
 from tls_assist.report.tables import (

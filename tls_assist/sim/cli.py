@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -154,41 +153,11 @@ def _check_model(model: str | None) -> None:
                          "shipped one")
 
 
-def _first_existing(path: Path) -> Path:
-    return next(a for a in (path, *path.parents) if a.exists() or a == a.parent)
-
-
-def _check_file_target(option: str, path: str, example: str) -> None:
-    """An output file: not a folder, and its folder exists or can be created (it is created when written)."""
-    out = Path(path)
-    if out.is_dir():
-        raise InputError(f"{option} {out} is a folder: give a file path, e.g. {out / example}")
-    _check_folder_target(option, out.parent.absolute(), shown=out)
-    if out.exists() and not os.access(out, os.W_OK):
-        raise InputError(f"{option} {out}: no permission to write it; give a path you can write")
-
-
-def _check_folder_target(option: str, folder: Path, shown: Path | None = None) -> None:
-    """An output folder (or, with ``shown``, the folder of the output file ``shown``): it exists or can be
-    created, and can be written."""
-    is_target = shown is None
-    shown = folder if shown is None else shown
-    folder = folder.absolute()
-    existing = _first_existing(folder)
-    if not existing.is_dir():
-        if existing == folder and is_target:
-            raise InputError(f"{option} {shown} is an existing file: give a folder (created if missing)")
-        cannot = "" if existing == folder else f", so {folder} cannot be created"
-        raise InputError(f"{option} {shown}: {existing} is a file, not a folder{cannot}; give a path in a folder")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise InputError(f"{option} {shown}: no permission to write in {existing}; give a path you can write")
-
-
 def _check(args: argparse.Namespace) -> dict:
     """Every argument, before anything runs (a typo must not cost a finished episode): ranges, names, the
     config and ``--set`` keys, the model, and every output target (writable, and none of them an input).
     Returns the ``--set`` overrides. Raises InputError / ConfigError."""
-    from tls_assist.cli.main import refuse_overwriting
+    from tls_assist.cli.outputs import check_output_file, check_output_folder, refuse_overwriting
     from tls_assist.config import load_config
     from tls_assist.sim.agents import AGENTS
 
@@ -222,10 +191,10 @@ def _check(args: argparse.Namespace) -> dict:
         if args.trace and args.save_video:
             refuse_overwriting({"--trace": args.trace}, [("the --save-video file", args.save_video)])
         if args.trace:
-            _check_file_target("--trace", args.trace, "trace.jsonl")
+            check_output_file("--trace", args.trace, "trace.jsonl")
         if args.save_video:
             check_target(args.save_video)
-            _check_file_target("--save-video", args.save_video, "run.mp4")
+            check_output_file("--save-video", args.save_video, "run.mp4")
             if Path(args.save_video).exists():
                 raise InputError(f"--save-video {args.save_video} already exists and would be replaced; give a new "
                                  "file name, or delete the file first")
@@ -236,7 +205,7 @@ def _check(args: argparse.Namespace) -> dict:
         if unknown:
             raise InputError(f"--agents: unknown agent {unknown[0]!r}; known: {', '.join(AGENTS)}")
         out = Path(args.out)
-        _check_folder_target("--out", out)
+        check_output_folder("--out", out)
         tracks = sorted({r.split("-")[0] for r in args.routes})
         files = {"bench.json": out / "bench.json", "bench.md": out / "bench.md",
                  **{f"{a}/{t}.json": out / a / f"{t}.json" for a in args.agents for t in tracks}}
@@ -252,9 +221,9 @@ def _check(args: argparse.Namespace) -> dict:
         args.distances = _distances(args.distances)
         refuse_overwriting({"--out": args.out}, inputs)
         if args.out:
-            _check_file_target("--out", args.out, "probe.json")
+            check_output_file("--out", args.out, "probe.json")
         if args.save_frames:
-            _check_folder_target("--save-frames", Path(args.save_frames))
+            check_output_folder("--save-frames", Path(args.save_frames))
     return extra
 
 
