@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from tls_assist.config import DEFAULT_MODEL
-from tls_assist.errors import InputError
+from tls_assist.errors import ConfigError, InputError
 from tls_assist.training import train as tr
 
 
@@ -98,10 +98,9 @@ def test_bad_prune_is_a_usage_error(argv, capsys):
     assert e.value.code == 2 and "--prune" in capsys.readouterr().err
 
 
-def test_bad_dataset_setting_is_a_usage_error(capsys):
-    with pytest.raises(SystemExit) as e:
+def test_bad_dataset_setting_is_a_usage_error():
+    with pytest.raises(ConfigError, match="--dataset-set"):
         tr.parse_args(["--dataset-set", "downscale=0.3"])
-    assert e.value.code == 2 and "--dataset-set" in capsys.readouterr().err
 
 
 needs_ultralytics = pytest.mark.skipif(importlib.util.find_spec("ultralytics") is None,
@@ -110,9 +109,9 @@ needs_ultralytics = pytest.mark.skipif(importlib.util.find_spec("ultralytics") i
 
 @needs_ultralytics
 def test_train_settings_reach_the_trainer_and_the_command_line():
-    a = tr.parse_args(["--init", str(DEFAULT_MODEL), "--train-set", "lr0=0.0002", "--train-set", "box=[1]"])
-    assert a.train_overrides == {"lr0": 0.0002, "box": (1,)}
-    assert "--train-set lr0=0.0002 --train-set box=[1]" in tr.command_line(a)
+    a = tr.parse_args(["--init", str(DEFAULT_MODEL), "--train-set", "lr0=0.0002", "--train-set", "classes=[1]"])
+    assert a.train_overrides == {"lr0": 0.0002, "classes": (1,)}
+    assert "--train-set lr0=0.0002 --train-set classes=[1]" in tr.command_line(a)
     assert tr.finetune_args("cpu", a.train_overrides)["lr0"] == 0.0002  # over train.FINETUNE's
     assert tr.parse_args([]).train_overrides == {}
 
@@ -124,11 +123,10 @@ def test_train_settings_reach_the_trainer_and_the_command_line():
     pytest.param("lr0=[", "is not a YAML value", marks=needs_ultralytics),
     pytest.param("lr0", "expected KEY=VALUE", marks=needs_ultralytics),
 ])
-def test_bad_train_setting_is_a_usage_error(setting, said, capsys):
-    with pytest.raises(SystemExit) as e:
+def test_bad_train_setting_is_a_usage_error(setting, said):
+    with pytest.raises(ConfigError, match="--train-set") as e:
         tr.parse_args(["--train-set", setting])
-    err = capsys.readouterr().err
-    assert e.value.code == 2 and "--train-set" in err and said in err
+    assert said in str(e.value)
 
 
 def test_parse_init_missing_file_errors(tmp_path):

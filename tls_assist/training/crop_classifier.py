@@ -197,6 +197,9 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
                 crops.append(crop_batch(painted, window_boxes, CROP_SIZE, CONTEXT).astype(np.float16))
                 labels.extend([background] * len(window_boxes))
                 counts["window"] += len(window_boxes)
+    if not crops:
+        raise ModelError(f"no crops from {images_dir}: none of its {len(files)} images could be read, or none "
+                         "gave a box; pass a dataset written by `tls-assist train`")
     return np.concatenate(crops), np.array(labels, np.int64), counts
 
 
@@ -412,12 +415,49 @@ def default_out(dataset: Path, family: str) -> Path:
     return dataset.parent / f"{family[:-1]}_classifier.onnx"
 
 
+def report_path(a: argparse.Namespace, out: Path) -> Path:
+    return a.report or out.with_suffix(".json")
+
+
+def check_arguments(a: argparse.Namespace, out: Path) -> None:
+    """The command line's mistakes, before any crop is cut: numbers out of range, an output that is an input (the
+    detector, the dataset's own files) or the other output."""
+    from tls_assist.cli.outputs import refuse_overwriting
+    from tls_assist.errors import ConfigError, InputError
+
+    for option, value, least in (("--epochs", a.epochs, 1), ("--seed", a.seed, 0), ("--threads", a.threads, 1),
+                                 ("--random-backgrounds", a.random_backgrounds, 0),
+                                 ("--colour-spots", a.colour_spots, 0), ("--windows", a.windows, 0),
+                                 ("--other-family-proposals", a.other_family_proposals, 0),
+                                 ("--other-family-parts", a.other_family_parts, 0),
+                                 ("--other-family-poles", a.other_family_poles, 0)):
+        if value < least:
+            raise ConfigError(f"{option} {value}: expected a whole number >= {least}")
+    if not 0.0 <= a.background_hue <= 1.0:  # also refuses nan
+        raise ConfigError(f"--background-hue {a.background_hue}: expected a share between 0 and 1")
+    report = report_path(a, out)
+    inputs = [("the detector", a.detector)] if a.detector else []
+    inputs += [(f"the dataset's {name}", a.dataset / name) for name in ("stats.json", "data.yaml", "data_full.yaml")]
+    refuse_overwriting({"--out": out, "--report": report}, inputs)
+    refuse_overwriting({"--report": report}, [("the model --out writes", out)])
+    for option, path in (("--out", out), ("--report", report)):
+        if path.is_dir():
+            raise InputError(f"{option} {path} is a folder; give a file name")
+    if a.family == "lights" and a.real_crops != "none":
+        from tls_assist.training.dataset import default_data_root
+
+        manifest = Path(a.data_root or default_data_root()) / "tl_crops" / "manifest.csv"
+        if not manifest.is_file():  # read only after every crop is cut: say so now
+            raise ModelError(f"no {manifest}: point --data-root at the data packs or pass --real-crops none")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(list(argv) if argv is not None else None)
     from tls_assist.detection.onnx_detector import OnnxDetector
 
     classes = FAMILIES[a.family]
     out = a.out or default_out(a.dataset, a.family)
+    check_arguments(a, out)
     for split in ("train", "val"):
         if not (a.dataset / "images" / split).is_dir():
             raise ModelError(f"{a.dataset} has no images/{split}; pass a dataset written by `tls-assist train`")
@@ -469,10 +509,10 @@ def main(argv: Sequence[str] | None = None) -> int:
               **{s: confusion(d[1], predict(net, d[0]), classes) for s, d in data.items() if s != "train"},
               "train_seconds": round(time.time() - t0)}
     export(net, out, classes, a.family)
-    report_path = a.report or out.with_suffix(".json")
-    report_path.write_text(json.dumps(report, indent=2) + "\n")
+    written = report_path(a, out)
+    written.write_text(json.dumps(report, indent=2) + "\n")
     print(json.dumps({s: report[s] for s in data if s != "train"}, indent=1))
-    print(f"wrote {out} and {report_path}")
+    print(f"wrote {out} and {written}")
     return 0
 
 

@@ -42,7 +42,53 @@ def _class_names(meta: dict[str, str]) -> dict[int, str]:
 
     if "names" not in meta:
         raise ModelError("the ONNX file has no `names` metadata: it was not exported by Ultralytics")
-    return {int(k): str(v) for k, v in ast.literal_eval(meta["names"]).items()}
+    try:
+        names = ast.literal_eval(meta["names"])
+    except (ValueError, SyntaxError):
+        names = None
+    if isinstance(names, list):  # tls-assist train-classifier writes its classes as a list
+        raise ModelError(f"the ONNX file is a crop classifier ({', '.join(map(str, names))}), not a detector: give "
+                         "a detector's Ultralytics export or its .pt checkpoint")
+    if not isinstance(names, dict):
+        raise ModelError(f"the ONNX file's `names` metadata ({meta['names'][:60]!r}) is not a class table: it was "
+                         "not exported by Ultralytics")
+    return {int(k): str(v) for k, v in names.items()}
+
+
+def check_detector_weights(path: Path, option: str) -> None:
+    """``ModelError`` unless ``path`` can be trained from: an Ultralytics ONNX export of a detector (read to its
+    class names) or a .pt checkpoint (a torch zip archive; unpickled only by the training itself). Cheap, so
+    ``tls-assist train`` calls it before any work."""
+    import zipfile
+
+    path = Path(path)
+    if path.suffix == ".onnx":
+        try:
+            _class_names(_onnx_metadata(path))
+        except ModelError as e:
+            raise ModelError(f"{option} {path}: {e}") from None
+        return
+    if path.suffix != ".pt":
+        raise ModelError(f"{option} {path}: expected a .pt checkpoint or an Ultralytics .onnx export, got a "
+                         f"{path.suffix or 'file without suffix'}")
+    try:
+        with zipfile.ZipFile(path) as z:
+            is_torch = any(n.endswith("data.pkl") for n in z.namelist())
+    except (OSError, zipfile.BadZipFile):
+        is_torch = False
+    if not is_torch:
+        raise ModelError(f"{option} {path}: not a torch checkpoint (a .pt written by Ultralytics or `tls-assist "
+                         "train`)")
+
+
+def _onnx_metadata(onnx_path: Path) -> dict[str, str]:
+    import onnx
+
+    try:
+        m = onnx.load(str(onnx_path), load_external_data=False)
+    except Exception as e:  # noqa: BLE001 - any parse failure is the same user problem
+        raise ModelError(f"not a readable ONNX file ({e})") from None
+    return {p.key: p.value for p in m.metadata_props}
 
 
 def _image_batch(paths: Sequence[Path], size: int):

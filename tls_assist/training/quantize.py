@@ -226,10 +226,46 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def check_detector_model(path: Path) -> None:
+    """``ModelError`` unless ``path`` is an ONNX detector this command can quantize: readable, one input
+    ``images`` (an Ultralytics export; a crop classifier's input is ``crops``)."""
+    onnx = _onnx()
+    try:
+        model = onnx.load(str(path), load_external_data=False)
+    except Exception as e:  # noqa: BLE001 - any parse failure is the same user problem
+        raise ModelError(f"model file {path} is not a readable ONNX model ({e})") from None
+    initializers = {i.name for i in model.graph.initializer}
+    inputs = [i.name for i in model.graph.input if i.name not in initializers]
+    if inputs != ["images"]:
+        what = "a crop classifier (tls-assist train-classifier)" if inputs == ["crops"] else "no YOLO detector export"
+        raise ModelError(f"model file {path} takes {inputs or 'no input'}, not one `images` input: it is {what}; "
+                         "give the detector's float ONNX export, e.g. tls_assist/models/tls_detector.onnx")
+
+
+def check_arguments(a: argparse.Namespace) -> None:
+    """The command line's mistakes, before the model is rewritten or anything calibrated."""
+    from tls_assist.cli.outputs import refuse_overwriting
+    from tls_assist.errors import ConfigError, InputError
+
+    if a.frames < 1:
+        raise ConfigError(f"--frames {a.frames}: expected at least 1 calibration frame (default 75)")
+    if a.imgsz < 32 or a.imgsz % 32:
+        raise ConfigError(f"--imgsz {a.imgsz}: expected a positive multiple of 32 (the detector's stride), "
+                          "e.g. 1280")
+    out = a.out or int8_path(a.model, a.reduce_range)
+    refuse_overwriting({"--out": out, "--json": a.json}, [("the float model", a.model)])
+    refuse_overwriting({"--json": a.json}, [("the int8 model --out writes", out)])
+    for option, path in (("--out", out), ("--json", a.json)):
+        if path is not None and path.is_dir():
+            raise InputError(f"{option} {path} is a folder; give a file name")
+    check_detector_model(a.model)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(list(argv) if argv is not None else None)
     if not a.model.is_file():
         raise ModelError(f"model file {a.model} not found")
+    check_arguments(a)
     calib = a.calib or a.default_calib()
     if not calib.is_dir():
         raise ModelError(f"calibration folder {calib} not found; pass --calib DIR (CARLA frames)")

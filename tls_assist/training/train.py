@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import shutil
@@ -32,7 +33,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from tls_assist.errors import InputError
+from tls_assist.errors import ConfigError, InputError
 from tls_assist.training.dataset import build_dataset, dataset_config
 from tls_assist.training.val_sets import VAL_ORIGINS, build_val_variants
 from tls_assist.types import ALL_CLASSES
@@ -195,13 +196,47 @@ def _check_yaml_roots(src: Path) -> None:
                              "built; delete its 'path:' line (its own folder is then the root) or rebuild the dataset")
 
 
-def reuse_dataset(src: Path, run_dir: Path) -> Path:
-    """Symlink an existing (seeded) dataset into ``run_dir/dataset`` so it is not rebuilt."""
+def check_reuse_source(src: Path) -> Path:
+    """``src`` resolved, or ``InputError`` when it is no dataset that ``--reuse-dataset`` can use."""
     src = Path(src).resolve()
     if not (src / "stats.json").exists():
         raise InputError(f"--reuse-dataset {src}: not a built dataset (no stats.json); give the folder that "
                          "`python -m tls_assist.training dataset` or an earlier run wrote, or leave the option out")
     _check_yaml_roots(src)
+    return src
+
+
+def check_before_work(a: argparse.Namespace) -> None:
+    """Every mistake of a ``tls-assist train`` command line that can be seen before anything is written: an
+    output that is an input or another output, unusable init / teacher weights, a data root without what the
+    run reads, a ``<run-dir>/dataset`` that holds something other than a dataset (the build would replace it)."""
+    from tls_assist.cli.outputs import refuse_overwriting
+    from tls_assist.training.dataset import check_data_root, check_output_dir, default_data_root
+    from tls_assist.training.onnx_weights import check_detector_weights
+    from tls_assist.training.quantize import int8_path
+
+    written = {"--out": a.out, "--out's int8 build": int8_path(a.out),
+               "--out's 7-bit int8 build": int8_path(a.out, True)}
+    refuse_overwriting({**written, "--recipe-out": a.recipe_out},
+                       [(what, path) for what, path in (("the --init weights", a.init),
+                                                        ("the --distill teacher", a.distill)) if path is not None])
+    refuse_overwriting({"--recipe-out": a.recipe_out}, [(f"the model {option} writes", path)
+                                                        for option, path in written.items()])
+    for option, weights in (("--init", a.init), ("--distill", a.distill)):
+        if weights is not None:
+            check_detector_weights(weights, option)
+    if a.reuse_dataset is not None:
+        check_reuse_source(a.reuse_dataset)
+    cfg = dataset_config(a.seed, PRESETS[a.preset]["dataset"], a.dataset_set, a.data_root or default_data_root())
+    check_data_root(cfg)  # the run reads it to build the dataset, and always for the int8 build's calibration
+    ds_dir = a.run_dir.resolve() / "dataset"
+    if not a.skip_train and a.reuse_dataset is None and not (ds_dir / "stats.json").exists():
+        check_output_dir(ds_dir, cfg.data_root, "--run-dir: the dataset folder")
+
+
+def reuse_dataset(src: Path, run_dir: Path) -> Path:
+    """Symlink an existing (seeded) dataset into ``run_dir/dataset`` so it is not rebuilt."""
+    src = check_reuse_source(src)
     dst = run_dir / "dataset"
     if dst.is_symlink() or dst.exists():
         if dst.resolve() != src:
@@ -254,7 +289,51 @@ def train_overrides(settings: Sequence[str]) -> dict[str, Any]:
     if spec is None or not spec.submodule_search_locations:
         raise ValueError("needs Ultralytics: pip install -e '.[train]'")
     defaults = yaml.safe_load((Path(spec.submodule_search_locations[0]) / "cfg" / "default.yaml").read_text())
-    return parse_settings(settings, set(defaults) - _TRAIN_ARGS_SET_HERE, "train")
+    values = parse_settings(settings, set(defaults) - _TRAIN_ARGS_SET_HERE, "train")
+    for key, value in values.items():
+        wanted = _train_value_problem(key, value, defaults.get(key))
+        if wanted:
+            raise ValueError(f"train setting {key}={value!r}: expected {wanted}")
+    return values
+
+
+#: Ultralytics arguments that are shares in [0, 1] (its cfg.CFG_FRACTION_KEYS), whole numbers (CFG_INT_KEYS),
+#: and numbers that may be negative (-1 = auto / never; an angle).
+_TRAIN_SHARES = frozenset({"dropout", "lr0", "lrf", "cls_pw", "momentum", "weight_decay", "warmup_momentum",
+                           "warmup_bias_lr", "hsv_h", "hsv_s", "hsv_v", "translate", "perspective", "flipud",
+                           "fliplr", "bgr", "mosaic", "mixup", "cutmix", "copy_paste", "erasing", "conf", "iou",
+                           "multi_scale", "dlam"})
+_TRAIN_WHOLE = frozenset({"epochs", "patience", "workers", "close_mosaic", "mask_ratio", "max_det", "vid_stride",
+                          "line_width", "nbs", "save_period", "opset"})
+_TRAIN_MAY_BE_NEGATIVE = frozenset({"save_period", "batch", "degrees", "shear"})
+
+
+def _train_value_problem(key: str, value: Any, default: Any) -> str | None:
+    """What a ``--train-set`` value should be, where it is not (checked here: Ultralytics checks only once the
+    dataset is built); None when it will do. Only the numeric arguments are checked."""
+    import math
+
+    def number(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+    if key == "time":
+        return None if number(value) and value > 0 else "a number of hours > 0"
+    if key == "imgsz" and isinstance(value, tuple):
+        return None if value and all(number(v) and v > 0 for v in value) else "a size > 0 or [height, width]"
+    if not number(default) and key not in _TRAIN_SHARES | _TRAIN_WHOLE:
+        return None
+    if value is None and key in ("conf", "line_width"):
+        return None
+    if not number(value):
+        return "a whole number" if key in _TRAIN_WHOLE else "a finite number"
+    if key in _TRAIN_WHOLE and not isinstance(value, int):
+        return "a whole number"
+    if key in _TRAIN_SHARES and not 0.0 <= value <= 1.0:
+        return "a share between 0 and 1"
+    least = {"epochs": 1, "nbs": 1, "max_det": 1, "vid_stride": 1, "imgsz": 1}.get(key, 0)
+    if key not in _TRAIN_MAY_BE_NEGATIVE and value < least:
+        return f"a number >= {least}"
+    return None
 
 
 def finetune_args(preset: str, overrides: dict | None = None) -> dict:
@@ -504,14 +583,19 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         ap.error(f"--distill needs --init (the student) and an existing teacher weights file, got {a.distill}")
     if a.prune is not None and (a.init is None or not 0.0 < a.prune < 1.0):
         ap.error("--prune needs --init (the weights to prune) and a ratio between 0 and 1, e.g. --prune 0.5")
+    for option, value, least in (("--seed", a.seed, 0), ("--epochs", a.epochs, 1), ("--threads", a.threads, 1)):
+        if value is not None and value < least:
+            raise ConfigError(f"{option} {value}: expected a whole number >= {least}")
+    if a.time is not None and not (math.isfinite(a.time) and a.time > 0):
+        raise ConfigError(f"--time {a.time:g}: expected a training time in hours > 0, e.g. --time 0.5")
     try:
         dataset_config(a.seed, PRESETS[a.preset]["dataset"], a.dataset_set)
     except ValueError as e:
-        ap.error(f"--dataset-set: {e}")
+        raise ConfigError(f"--dataset-set: {e}") from None
     try:
         a.train_overrides = train_overrides(a.train_set)
     except ValueError as e:
-        ap.error(f"--train-set: {e}")
+        raise ConfigError(f"--train-set: {e}") from None
     return a
 
 
@@ -544,6 +628,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if a.skip_train and not best.is_file():  # before anything is written into a mistyped run folder
         raise InputError(f"--skip-train: {run_dir} holds no trained weights ({best}); give the --run-dir of a "
                          "finished run, or leave --skip-train out to train")
+    check_before_work(a)
     setup_offline(run_dir)
     if a.reuse_dataset is not None:
         reuse_dataset(a.reuse_dataset, run_dir)
