@@ -8,7 +8,6 @@ import os
 import sys
 from typing import Callable, Sequence
 
-from tls_assist.cli.outputs import refuse_overwriting  # noqa: F401 - where the training commands import it
 from tls_assist.errors import TlsAssistError
 
 EXIT_OK, EXIT_FRAME_ERRORS, EXIT_USAGE = 0, 1, 2
@@ -95,14 +94,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"tls-assist: error: unknown command {argv[0]!r}", file=sys.stderr)
             return EXIT_USAGE
         return EXIT_OK if argv else EXIT_USAGE
+    return run_command(f"tls-assist {argv[0]}", lambda args: _handler(argv[0])(args), argv[1:])
+
+
+def run_command(prog: str, handler: Callable[[Sequence[str]], int], argv: Sequence[str]) -> int:
+    """``handler(argv)``'s exit status, a user's mistake (``TlsAssistError``) as one line ``PROG: error: ...`` and
+    status 2, never a traceback; also for the commands outside ``tls-assist`` (``python -m tls_assist.training``)."""
     try:
-        status = _handler(argv[0])(argv[1:])
+        status = handler(argv)
         sys.stdout.flush()  # here, where a failed write can still be reported, not at interpreter exit
         return status
     except SystemExit as exc:  # argparse: --help (0) or a usage error it already printed (2)
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     except TlsAssistError as exc:
-        print(f"tls-assist {argv[0]}: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:
         # the reader went away (`tls-assist run ... | head`): stop quietly, as Unix tools do, and keep Python from
@@ -111,13 +116,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BROKEN_PIPE
     except OSError as exc:  # a write that failed: disk full, a device, a folder that went away
         where = f" {exc.filename}" if exc.filename else " the output"
-        print(f"tls-assist {argv[0]}: error: cannot write{where}: {exc.strerror or exc}; what was written before "
-              "is kept", file=sys.stderr)
+        print(f"{prog}: error: cannot write{where}: {exc.strerror or exc}; what was written before is kept",
+              file=sys.stderr)
         return EXIT_FRAME_ERRORS
     except KeyboardInterrupt:
-        print("tls-assist: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
-
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
