@@ -11,14 +11,15 @@ import pytest
 from tls_assist.cli.main import main as cli
 from tls_assist.errors import ModelError
 from tls_assist.training import dataset as ds
+from tls_assist.training import dataset_checks as checks
 from tls_assist.training.__main__ import main as training_main
 
 
 def _fake_root(root: Path) -> Path:
     """A data root holding every file the builder checks for (empty files: nothing is built from it here)."""
-    for need in ds.DATA_ROOT_NEEDS:
+    for need in checks.DATA_ROOT_NEEDS:
         (root / need).parent.mkdir(parents=True, exist_ok=True)
-    for need in ds.DATA_ROOT_NEEDS:
+    for need in checks.DATA_ROOT_NEEDS:
         if "." in Path(need).name:
             (root / need).write_text("x")
         else:
@@ -83,7 +84,7 @@ def test_dataset_may_replace_only_what_it_wrote(tmp_path, make):
         (out / "data_val_x0.5.yaml").write_text("")
         if make == "built_with_partial":
             (tmp_path / "ds.partial" / "images" / "train").mkdir(parents=True)
-    ds.check_output_dir(out, root)  # no error
+    checks.check_output_dir(out, root)  # no error
 
 
 def test_the_partial_folder_is_never_the_data_root(tmp_path, capsys):

@@ -211,7 +211,8 @@ def check_before_work(a: argparse.Namespace) -> None:
     output that is an input or another output, unusable init / teacher weights, a data root without what the
     run reads, a ``<run-dir>/dataset`` that holds something other than a dataset (the build would replace it)."""
     from tls_assist.cli.outputs import refuse_overwriting
-    from tls_assist.training.dataset import check_data_root, check_output_dir, default_data_root
+    from tls_assist.training.dataset import default_data_root
+    from tls_assist.training.dataset_checks import check_data_root, check_output_dir
     from tls_assist.training.onnx_weights import check_detector_weights
     from tls_assist.training.quantize import int8_path
 
