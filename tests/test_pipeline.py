@@ -134,6 +134,29 @@ def test_a_detector_fault_costs_its_frame_and_keeps_the_history(fault, message_p
     assert pipeline.step(FRAME).light == "red"
 
 
+def test_a_config_that_is_no_config_is_refused_with_the_way_to_load_one():
+    from tls_assist.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="config must be a PipelineConfig, got str; for a YAML file use"):
+        Pipeline("my.yaml", detectors={})
+
+
+@pytest.mark.parametrize("detections, size, message_part", [
+    ([object()], (380, 640), "a detection must be an object with cls, conf and box"),
+    ([{"cls": "red"}], (380, 640), "lacks conf, box"),
+    ([], (-1, 640), "image_size must be [height, width] with positive finite numbers"),
+    ([], (380,), "image_size must be"),
+])
+def test_decide_refuses_what_is_no_detection_and_keeps_the_history(detections, size, message_part):
+    pipeline, _ = make([])
+    assert pipeline.decide([at("red", 0)], (380, 640)).light == "red"
+    with pytest.raises(InputError) as info:
+        pipeline.decide(detections, size)
+    assert message_part in str(info.value)
+    after = pipeline.decide([{"cls": "red", "conf": 0.9, "box": [0, 100, 8, 120]}], (380, 640))  # a dict will do
+    assert after.frame == 1 and after.light == "red"
+
+
 def test_reset_starts_a_new_route():
     pipeline, _ = make([[at("red", 0)], []])
     pipeline.step(FRAME)

@@ -17,7 +17,7 @@ from tls_assist.config import PipelineConfig, load_config
 from tls_assist.detection import CropClassifier, Detector, OnnxDetector, StageOptions, detection_stage
 from tls_assist.detection.base import detect_explained
 from tls_assist.detection.crop_classifier import proposal_thresholds
-from tls_assist.errors import InputError, TlsAssistError
+from tls_assist.errors import ConfigError, InputError, TlsAssistError
 from tls_assist.lights import StateValidator, predict_relevant_state
 from tls_assist.messages import MessageGenerator
 from tls_assist.preprocessing import Preprocessor
@@ -49,6 +49,9 @@ class Pipeline:
 
     def __init__(self, config: PipelineConfig | None = None, detectors: Mapping[str, Detector] | None = None,
                  load_detectors: bool = True, panorama_detectors: Mapping[str, Detector] | None = None) -> None:
+        if config is not None and not isinstance(config, PipelineConfig):
+            raise ConfigError(f"config must be a PipelineConfig, got {type(config).__name__}; for a YAML file use "
+                              "Pipeline.from_config(path) (or load_config(path))")
         self.config = (config or PipelineConfig()).validate()
         self.preprocessor = Preprocessor(self.config.preprocessing)
         self.validator = StateValidator(self.config.lights.buffer_size, self.config.lights.state_weights,
@@ -196,9 +199,13 @@ class Pipeline:
 
     def decide(self, detections: Sequence[Detection], image_size: tuple[int, int], view: str = VIEW_SINGLE,
                source: str = "") -> FrameResult:
-        """Stages 3-7 on given detections (``tls-assist replay``); advances the temporal state like ``step``."""
-        frame = self._next_frame()
-        return self._decide(frame, source, list(detections), image_size, view, [], _Clock())
+        """Stages 3-7 on given detections (``tls-assist replay``); advances the temporal state like ``step``.
+        ``detections``: Detection objects or their dicts ({cls, conf, box}); anything else, or an ``image_size``
+        that is no (height, width) of positive numbers, raises InputError and leaves the temporal state as it
+        was."""
+        found = [d if isinstance(d, Detection) else Detection.from_dict(d) for d in detections]
+        size = checked_image_size(image_size)
+        return self._decide(self._next_frame(), source, found, size, view, [], _Clock())
 
     def _decide(self, frame: int, source: str, detections: list[Detection], image_size: tuple[int, int],
                 view: str, reasons: list[str], clock: _Clock) -> FrameResult:
@@ -249,10 +256,14 @@ def parse_replay_record(data: Any) -> tuple[list[Detection], tuple[int, int]]:
     for key in ("detections", "image_size"):
         if key not in data:
             raise InputError(f"replay record lacks {key!r} (needs 'detections' and 'image_size' [height, width])")
-    size = data["image_size"]
-    if (not isinstance(size, list) or len(size) != 2
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf for v in size)):
-        raise InputError(f"image_size must be [height, width] with positive finite numbers, got {size!r}")
     if not isinstance(data["detections"], list):
         raise InputError(f"detections must be a list, got {type(data['detections']).__name__}")
-    return [Detection.from_dict(d) for d in data["detections"]], (int(size[0]), int(size[1]))
+    return [Detection.from_dict(d) for d in data["detections"]], checked_image_size(data["image_size"])
+
+
+def checked_image_size(size: Any) -> tuple[int, int]:
+    """``size`` as (height, width) in whole pixels; InputError unless it is two positive finite numbers."""
+    if (not isinstance(size, (list, tuple)) or len(size) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf for v in size)):
+        raise InputError(f"image_size must be [height, width] with positive finite numbers, got {size!r}")
+    return int(size[0]), int(size[1])
