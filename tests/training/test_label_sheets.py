@@ -35,3 +35,21 @@ def test_relit_sheets_show_the_synthetic_yellows_of_the_town(tmp_path):
     assert list(summary["counts"]) == ["relit_yellow"] and 0 < relit <= 91 + 13  # at most its red and green heads
     assert {Path(p).name for p in summary["sheets"]} == {f"labels_relit_yellow_{k + 1}.png"
                                                          for k in range(-(-relit // 100))}
+
+
+@pytest.mark.parametrize("args, message_part", [
+    (["--data-root", "{tmp}/nowhere"], "no CARLA frames in {tmp}/nowhere/carla_od/images: point --data-root"),
+    (["--data-root", "{data}", "--towns", "Town99"], "--towns Town99: no frames of it; the data root has Town"),
+])
+def test_a_data_root_or_town_without_frames_is_a_usage_error(tmp_path, capsys, args, message_part):
+    from tls_assist.training.__main__ import main
+
+    (tmp_path / "nowhere").mkdir()
+    fill = {"{tmp}": str(tmp_path), "{data}": str(DATA)}
+    args = [next((a.replace(k, v) for k, v in fill.items() if k in a), a) for a in args]
+    if str(DATA) in args and not (DATA / "carla_od" / "images").is_dir():
+        pytest.skip(f"no CARLA pack at {DATA}")
+    assert main(["label-sheets", str(tmp_path / "out"), *args]) == 2
+    err = capsys.readouterr().err
+    assert message_part.replace("{tmp}", str(tmp_path)) in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()  # nothing written

@@ -21,6 +21,8 @@ import numpy as np
 
 from tls_assist.evaluation.contact_sheet import render_sheet
 from tls_assist.training import lamp_state, relight
+from tls_assist.cli.outputs import check_output_folder, refuse_overwriting
+from tls_assist.errors import InputError
 from tls_assist.training.dataset import CARLA_TRAFFIC_LIGHT, carla_boxes, default_data_root, list_carla
 
 GROUPS = (*lamp_state.STATES, "ignored")
@@ -98,14 +100,25 @@ def write_label_sheets(out_dir: Path, data_root: str | Path, towns: Sequence[str
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m tls_assist.training label-sheets",
+                                 description=__doc__.split("\n\n")[0])
     ap.add_argument("out_dir", type=Path)
     ap.add_argument("--data-root", default=None, help="the data packs (default: $TLS_ASSIST_DATA or shared/data)")
     ap.add_argument("--towns", nargs="+", default=["Town01", "Town03", "Town04"])
     ap.add_argument("--relit", action="store_true", help="the red and green heads relit as amber instead")
     a = ap.parse_args(argv)
-    print(json.dumps(write_label_sheets(a.out_dir, a.data_root or default_data_root(), a.towns, a.relit),
-                     indent=1))
+    data_root = a.data_root or default_data_root()
+    towns = sorted({stem.split("_")[0] for stem in list_carla(data_root)})
+    if not towns:
+        raise InputError(f"no CARLA frames in {Path(data_root) / 'carla_od' / 'images'}: point --data-root (or "
+                         "$TLS_ASSIST_DATA) at the data packs")
+    unknown = [t for t in a.towns if t not in towns]
+    if unknown:
+        raise InputError(f"--towns {' '.join(unknown)}: no frames of {'it' if len(unknown) == 1 else 'them'}; the "
+                         f"data root has {', '.join(towns)}")
+    refuse_overwriting({"out_dir": str(a.out_dir)}, [("the data root", data_root)])
+    check_output_folder("out_dir", a.out_dir)
+    print(json.dumps(write_label_sheets(a.out_dir, data_root, a.towns, a.relit), indent=1))
     return 0
 
 
