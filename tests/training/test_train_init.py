@@ -114,6 +114,9 @@ def test_train_settings_reach_the_trainer_and_the_command_line():
     assert "--train-set lr0=0.0002 --train-set classes=[1]" in tr.command_line(a)
     assert tr.finetune_args("cpu", a.train_overrides)["lr0"] == 0.0002  # over train.FINETUNE's
     assert tr.parse_args([]).train_overrides == {}
+    # the recipes' own settings pass the checks: no time limit, a zero bias warm-up
+    recipe = tr.parse_args(["--train-set", "time=null", "--train-set", "warmup_bias_lr=0.0"])
+    assert recipe.train_overrides == {"time": None, "warmup_bias_lr": 0.0}
 
 
 @pytest.mark.parametrize("setting, said", [

@@ -312,18 +312,16 @@ _TRAIN_MAY_BE_NEGATIVE = frozenset({"save_period", "batch", "degrees", "shear"})
 def _train_value_problem(key: str, value: Any, default: Any) -> str | None:
     """What a ``--train-set`` value should be, where it is not (checked here: Ultralytics checks only once the
     dataset is built); None when it will do. Only the numeric arguments are checked."""
-    import math
-
     def number(v: Any) -> bool:
         return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
+    if value is None and default is None:  # Ultralytics' own "unset" (time=null: no time limit)
+        return None
     if key == "time":
-        return None if number(value) and value > 0 else "a number of hours > 0"
+        return None if number(value) and value > 0 else "a number of hours > 0, or null for no limit"
     if key == "imgsz" and isinstance(value, tuple):
         return None if value and all(number(v) and v > 0 for v in value) else "a size > 0 or [height, width]"
     if not number(default) and key not in _TRAIN_SHARES | _TRAIN_WHOLE:
-        return None
-    if value is None and key in ("conf", "line_width"):
         return None
     if not number(value):
         return "a whole number" if key in _TRAIN_WHOLE else "a finite number"
