@@ -40,7 +40,7 @@ CHANNELS = {"rgb": 3, "bgr": 3, "bgra": 4, "rgba": 4}
 FAILURE_KINDS = ("down", "timeout", "bad_reply", "error_reply", "bad_frame", "client_error")
 #: the longest socket timeout a client takes (one day); ``socket`` itself overflows beyond about 9.2e9 s, and a
 #: per-request timeout of more than a day is a mistake, not a setting
-MAX_TIMEOUT_S = 86400.0
+MAX_TIMEOUT_S = 86400.0  # settings.ONE_DAY_S: this file stands alone (copied into an agent's environment)
 
 
 class ServiceError(Exception):
@@ -150,17 +150,18 @@ def parse_address(address):
     return host or "127.0.0.1", port_number
 
 
-def check_seconds(name, value, allow_zero=False):
-    """``value`` as a float number of seconds in (0, MAX_TIMEOUT_S] ([0, ...] with ``allow_zero``); ValueError
-    naming ``name`` otherwise (inf, nan, negative, or longer than a day, which ``socket`` may not even accept)."""
+def check_limit(name, value, maximum, what="a number", allow_zero=False):
+    """``value`` as a float in (0, ``maximum``] ([0, ...] with ``allow_zero``; ``maximum`` is one day in the unit
+    of ``name``); ValueError naming ``name`` otherwise (inf, nan, negative, or over a day, which ``socket`` and
+    ``threading`` may not even accept)."""
     try:
         out = float(value)
     except (TypeError, ValueError):
         out = float("nan")
-    low_ok = (out >= 0) if allow_zero else (out > 0)
-    if isinstance(value, bool) or not (low_ok and out <= MAX_TIMEOUT_S):
-        raise ValueError("%s must be a number of seconds %s 0 and at most %d (one day), got %r"
-                         % (name, ">=" if allow_zero else ">", MAX_TIMEOUT_S, value))
+    low_ok = (out >= 0) if allow_zero else (out > 0)  # False for nan
+    if isinstance(value, bool) or not (low_ok and out <= maximum):
+        raise ValueError("%s must be %s %s 0 and at most %d (one day), got %r"
+                         % (name, what, ">=" if allow_zero else ">", maximum, value))
     return out
 
 
@@ -177,8 +178,8 @@ class TlsAssistClient(object):
         self.mode = mode
         self.overrides = dict(overrides or {})
         self.config = config or ""
-        self.timeout_s = check_seconds("timeout_s", timeout_s)
-        self.retry_s = check_seconds("retry_s", retry_s, allow_zero=True)
+        self.timeout_s = check_limit("timeout_s", timeout_s, MAX_TIMEOUT_S, "a number of seconds")
+        self.retry_s = check_limit("retry_s", retry_s, MAX_TIMEOUT_S, "a number of seconds", allow_zero=True)
         self.log = logger or LOG
         self.failures = dict((kind, 0) for kind in FAILURE_KINDS)
         self.dropped_views = {"left": 0, "right": 0}  # side views not sent (unusable); the front was used alone

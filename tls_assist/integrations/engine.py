@@ -19,18 +19,17 @@ Python 3.7 syntax, standard library + numpy (the in-process backend imports the 
 
 import json
 import logging
-import math
 import queue
 import threading
 import time
 
 import numpy as np
 
-from tls_assist.integrations.client import Notice, ServiceError, TlsAssistClient
+from tls_assist.integrations.client import MAX_TIMEOUT_S, Notice, ServiceError, TlsAssistClient, check_limit
 
 LOG = logging.getLogger("tls_assist.integrations")
 #: the longest time budget per run (one day, in ms); ``threading`` waits overflow beyond about 9.2e9 s
-MAX_BUDGET_MS = 86400000.0
+MAX_BUDGET_MS = MAX_TIMEOUT_S * 1000.0
 
 
 class BackendUnavailable(RuntimeError):
@@ -166,14 +165,7 @@ def copy_views(front, left, right):
 
 def check_budget_ms(budget_ms):
     """``budget_ms`` as a float in (0, MAX_BUDGET_MS]; ValueError otherwise (inf, nan, <= 0, over a day)."""
-    try:
-        out = float(budget_ms)
-    except (TypeError, ValueError):
-        out = float("nan")
-    if isinstance(budget_ms, bool) or math.isnan(out) or not 0 < out <= MAX_BUDGET_MS:
-        raise ValueError("budget_ms must be a number > 0 and at most %d (one day), got %r"
-                         % (MAX_BUDGET_MS, budget_ms))
-    return out
+    return check_limit("budget_ms", budget_ms, MAX_BUDGET_MS)
 
 
 class NoticeEngine(object):

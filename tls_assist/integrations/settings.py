@@ -109,18 +109,15 @@ def parse_overrides(text):
 
 
 def check_address(text):
-    """True when ``text`` is an address the service client takes: ``host:port``, ``http://host:port``, ``:port``
-    or ``host`` (port 8765), with a port 1-65535 (the rules of ``client.parse_address``)."""
-    text = str(text).strip()
-    if "://" in text:
-        text = text.split("://", 1)[1]
-    host, sep, port = text.rstrip("/").rpartition(":")
-    if not sep:
-        return True
+    """True when ``text`` is an address the service client takes (``client.parse_address``: ``host:port``,
+    ``http://host:port``, ``:port`` or ``host``, a port 1-65535)."""
+    from tls_assist.integrations.client import parse_address  # here: the client needs numpy, the switches not
+
     try:
-        return 0 < int(port) < 65536
+        parse_address(text)
     except ValueError:
         return False
+    return True
 
 
 def _need(switch):
