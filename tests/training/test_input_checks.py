@@ -144,6 +144,7 @@ def test_dataset_bad_settings_are_one_line_errors(tmp_path, capsys, argv, said):
     ({"low_res_range": (0.0, 0.5)}, "low_res_range"),
     ({"windows_per_frame": (1, -2)}, "windows_per_frame"),
     ({"carla_sign_types": "yes"}, "carla_sign_types='yes'"),
+    ({"unboxed_heads": 1}, "unboxed_heads=1"),
     ({"camera_corruption_p": 0.5, "camera_corruption_kinds": ()}, "at least one name"),
 ])
 def test_dataset_config_refuses_what_the_builder_cannot_use(values, said):

@@ -15,11 +15,12 @@ needs_data = pytest.mark.skipif(not (DATA / "carla_od" / "images").is_dir(), rea
 @needs_data
 def test_every_light_box_of_the_town_is_on_a_page(tmp_path):
     summary = label_sheets.write_label_sheets(tmp_path, DATA, ["Town02"])
-    assert summary["counts"] == {"red": 91, "yellow": 3, "green": 13, "ignored": 19}  # the held-out town
+    # the held-out town: the pack's 126 boxes and the 9 heads it does not box (carla_lights: 1 reads red)
+    assert summary["counts"] == {"red": 92, "yellow": 3, "green": 13, "ignored": 27}
     pages = {Path(p).name for p in summary["sheets"]}
     assert pages == {"labels_red_1.png", "labels_yellow_1.png", "labels_green_1.png", "labels_ignored_1.png"}
     sheet = cv2.imread(str(tmp_path / "labels_red_1.png"))
-    rows = -(-91 // 10)
+    rows = -(-92 // 10)
     assert sheet.shape[0] == 30 + rows * (112 + 26) and sheet.shape[1] == 10 * 112
 
 

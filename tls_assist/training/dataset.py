@@ -48,7 +48,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from tls_assist.training import carla_signs, compose, corruptions, lamp_state, negatives, panorama, relight
+from tls_assist.training import carla_lights, carla_signs, compose, corruptions, lamp_state, negatives, panorama, relight
 from tls_assist.training.dataset_checks import check_config, check_data_root, check_output_dir
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
@@ -114,6 +114,9 @@ class DatasetConfig:
     carla_sign_types: bool = False
     # share of the pasted speed-limit signs cut from those CARLA signs instead of an icon or a GTSRB crop; 0 = none
     carla_sign_paste_p: float = 0.0
+    # the heads the pack does not box, found by eye (``carla_lights``), added to its boxes in every town, the
+    # held-out one too; off keeps the labels (and draws) of a build without it
+    unboxed_heads: bool = False
     # share of training composites seen as the LMDrive rig's stitched panorama before their tiles are cut
     # (``panorama``: objects 1.6x their size, re-sampled, the frame's content amid padding), as the pipeline sees
     # the agent's cameras; their tiles are never enlarged further; 0 keeps the draws of a build without it
@@ -188,13 +191,17 @@ def read_yolo_labels(path: Path) -> list[tuple[int, list[float]]]:
     return rows
 
 
-def carla_boxes(image_bgr: np.ndarray, label_path: Path) -> list[tuple[int, int, tuple[int, int, int, int], str | None]]:
+def carla_boxes(image_bgr: np.ndarray, label_path: Path, unboxed_heads: bool = False
+                ) -> list[tuple[int, int, tuple[int, int, int, int], str | None]]:
     """The traffic-light and traffic-sign boxes of one CARLA frame: (label line, CARLA class, integer pixel box,
-    lamp state; None for signs and for lights without a readable lit lamp). Empty boxes are left out. The one
-    reading of the labels that the dataset and the label sheets share."""
+    lamp state; None for signs and for lights without a readable lit lamp). Empty boxes are left out. With
+    ``unboxed_heads`` the heads the pack does not box (:mod:`carla_lights`) follow, numbered on from the label
+    lines, an uncertain one without a state. The one reading of the labels that the dataset and the label
+    sheets share."""
     H, W = image_bgr.shape[:2]
+    rows = read_yolo_labels(label_path)
     out = []
-    for index, (cls, row) in enumerate(read_yolo_labels(label_path)):
+    for index, (cls, row) in enumerate(rows):
         if cls not in (CARLA_TRAFFIC_LIGHT, CARLA_TRAFFIC_SIGN):
             continue
         b = lamp_state.yolo_to_xyxy(row, W, H)
@@ -202,18 +209,22 @@ def carla_boxes(image_bgr: np.ndarray, label_path: Path) -> list[tuple[int, int,
             continue
         state = lamp_state.classify_box(image_bgr, b).state if cls == CARLA_TRAFFIC_LIGHT else None
         out.append((index, cls, b, state))
+    if unboxed_heads:
+        for k, (b, certain) in enumerate(carla_lights.unboxed_heads().get(label_path.stem, ())):
+            state = lamp_state.classify_box(image_bgr, b).state if certain else None
+            out.append((len(rows) + k, CARLA_TRAFFIC_LIGHT, b, state))
     return out
 
 
 def load_carla_frame(images_dir: Path, labels_dir: Path, stem: str, stats: Counter | None = None,
-                     sign_types: dict[tuple[str, int], str] | None = None) -> Frame:
+                     sign_types: dict[tuple[str, int], str] | None = None, unboxed_heads: bool = False) -> Frame:
     """Read one CARLA frame, derive light states, mask ignored lights and the signs ``sign_types`` (see
-    :mod:`carla_signs`) does not type (all of them without it)."""
+    :mod:`carla_signs`) does not type (all of them without it); ``unboxed_heads``: see :func:`carla_boxes`."""
     im = cv2.imread(str(images_dir / f"{stem}.jpg"), cv2.IMREAD_COLOR)
     if im is None:
         raise FileNotFoundError(images_dir / f"{stem}.jpg")
     boxes, ignore = [], []
-    for index, cls, b, st in carla_boxes(im, labels_dir / f"{stem}.txt"):
+    for index, cls, b, st in carla_boxes(im, labels_dir / f"{stem}.txt", unboxed_heads):
         if cls == CARLA_TRAFFIC_SIGN:
             sign = (sign_types or {}).get((stem, index))
             if sign is None:
@@ -383,7 +394,8 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
     for stem in stems:
         fstats: Counter = Counter()
         is_val = stem.split("_")[0] in VAL_TOWNS
-        fr = load_carla_frame(cdir / "images", cdir / "labels", stem, fstats, None if is_val else train_sign_types)
+        fr = load_carla_frame(cdir / "images", cdir / "labels", stem, fstats, None if is_val else train_sign_types,
+                              cfg.unboxed_heads)
         light_stats.update(fstats)
         light_stats_by_split["val" if is_val else "train"].update(fstats)
         H, W = fr.image.shape[:2]
@@ -475,7 +487,8 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
     train_stems = [s for s in stems if not s.startswith(VAL_TOWNS)]
     for i in range(cfg.negative_tiles if train_stems else 0):
         stem = train_stems[int(rng.integers(len(train_stems)))]
-        fr = load_carla_frame(cdir / "images", cdir / "labels", stem, sign_types=train_sign_types)
+        fr = load_carla_frame(cdir / "images", cdir / "labels", stem, sign_types=train_sign_types,
+                              unboxed_heads=cfg.unboxed_heads)
         H, W = fr.image.shape[:2]
         t, tb = cut_tile(fr.image, fr.boxes, _random_window(rng, W, H, cfg.tile), cfg.tile, cfg.min_visible,
                          cfg.min_box_px)
@@ -491,6 +504,8 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
         "light_states_by_split": {s: dict(c) for s, c in light_stats_by_split.items()},
         "carla_signs_masked": light_stats.get("carla_sign_masked", 0),
         "carla_signs_typed": light_stats.get("carla_sign_typed", 0),
+        "unboxed_heads_added": (sum(len(v) for k, v in carla_lights.unboxed_heads().items() if k in stems)
+                                if cfg.unboxed_heads else 0),
         "sign_origins": {s: dict(c) for s, c in origin_counts.items() if c},
         "gtsrb_tracks": {s: len(v) for s, v in tracks.items()},
         "gtsrb_val_tracks": sorted(f"{c}/{t}" for c, t in tracks["val"]),

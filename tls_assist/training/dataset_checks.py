@@ -28,7 +28,7 @@ _COUNTS = {"seed": 0, "split_seed": 0, "tile": 1, "variants_per_frame": 1, "tile
 _RANGES = ("upscale_range", "downscale_range", "low_res_range", "sign_exposure_ratio")
 _DRAWS = {"signs_per_frame": False, "real_lights_per_frame": True, "distractors_per_frame": True,
           "windows_per_frame": True}  # drawn uniformly: may the tuple be empty (= none)?
-_SWITCHES = ("rare_state_centre", "carla_sign_types")
+_SWITCHES = ("rare_state_centre", "carla_sign_types", "unboxed_heads")
 
 
 def _is_number(v) -> bool:

@@ -1,6 +1,7 @@
 """Contact sheets of the derived light-state labels, for the check by eye the dataset's labels need: every CARLA
-``traffic_light`` box of the chosen towns, grouped by the state :mod:`lamp_state` gives it (``ignored`` = no
-readable lit lamp, masked out of the training images), 100 crops per page, largest first.
+``traffic_light`` box of the chosen towns and every head the pack does not box (:mod:`carla_lights`), grouped
+by the state :mod:`lamp_state` gives it (``ignored`` = no readable lit lamp, masked out of the training images),
+100 crops per page, largest first.
 
     python -m tls_assist.training.label_sheets runs/label_sheets --towns Town01 Town03 Town04
 
@@ -58,7 +59,7 @@ def light_labels(data_root: str | Path, towns: Sequence[str]) -> tuple[list[Labe
         image = cv2.imread(str(root / "images" / f"{stem}.jpg"), cv2.IMREAD_COLOR)
         if image is None:
             raise FileNotFoundError(root / "images" / f"{stem}.jpg")
-        for index, cls, box, state in carla_boxes(image, root / "labels" / f"{stem}.txt"):
+        for index, cls, box, state in carla_boxes(image, root / "labels" / f"{stem}.txt", unboxed_heads=True):
             if cls == CARLA_TRAFFIC_LIGHT:
                 cases.append(LabelCase(f"{stem}.jpg", tuple(float(v) for v in box), state or "ignored", index))
                 pixels[f"{stem}.jpg"] = image

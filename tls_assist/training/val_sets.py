@@ -109,7 +109,8 @@ def build_val_variant(ds_dir: str | Path, origin: str, cfg: DatasetConfig | None
     lights = origin == "tl_real"
     types = carla_signs.sign_types() if origin == "carla_signs" else None
     for stem in [s for s in list_carla(root) if s.startswith(VAL_TOWNS)]:
-        fr = load_carla_frame(cdir / "images", cdir / "labels", stem, sign_types=types)
+        fr = load_carla_frame(cdir / "images", cdir / "labels", stem, sign_types=types,
+                              unboxed_heads=cfg.unboxed_heads)
         placed: list = []
         img = fr.image
         if sources:
