@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
+from tls_assist.evaluation.metrics import box_iou
 from tls_assist.training import carla_lights
 from tls_assist.training import dataset as ds
 from tls_assist.types import LIGHT_STATES
@@ -17,13 +18,6 @@ from tls_assist.types import LIGHT_STATES
 DATA = Path(ds.default_data_root())
 CARLA = DATA / "carla_od"
 needs_data = pytest.mark.skipif(not (CARLA / "images").is_dir(), reason=f"shared data packs not present under {DATA}")
-
-
-def iou(a, b) -> float:
-    ix = max(0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0, min(a[3], b[3]) - max(a[1], b[1]))
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - ix * iy
-    return ix * iy / union
 
 
 def test_the_file_says_how_it_was_made_and_lists_heads_only():
@@ -57,7 +51,8 @@ def test_every_added_head_is_unboxed_in_the_pack_and_inside_its_frame():
                 if c == ds.CARLA_TRAFFIC_LIGHT]
         for box, _ in heads:
             assert 0 <= box[0] < box[2] <= W and 0 <= box[1] < box[3] <= H, stem
-            assert all(iou(box, b) < 0.2 for b in pack), stem  # not a second box on a head the pack has
+            if pack:  # not a second box on a head the pack has
+                assert box_iou(np.array([box], float), np.array(pack, float)).max() < 0.2, stem
 
 
 @needs_data
