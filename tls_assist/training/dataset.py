@@ -48,7 +48,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from tls_assist.training import carla_lights, carla_signs, compose, corruptions, lamp_state, negatives, panorama, relight
+from tls_assist.training import (carla_lights, carla_signs, compose, corruptions, lamp_state, negatives, panorama,
+                                 relight)
 from tls_assist.training.dataset_checks import check_config, check_data_root, check_output_dir
 from tls_assist.types import ALL_CLASSES, LIGHT_STATES
 
@@ -200,20 +201,18 @@ def carla_boxes(image_bgr: np.ndarray, label_path: Path, unboxed_heads: bool = F
     sheets share."""
     H, W = image_bgr.shape[:2]
     rows = read_yolo_labels(label_path)
-    out = []
+    found = []  # (label line, CARLA class, box, whether its lamp is to be read)
     for index, (cls, row) in enumerate(rows):
         if cls not in (CARLA_TRAFFIC_LIGHT, CARLA_TRAFFIC_SIGN):
             continue
         b = lamp_state.yolo_to_xyxy(row, W, H)
-        if b[2] <= b[0] or b[3] <= b[1]:
-            continue
-        state = lamp_state.classify_box(image_bgr, b).state if cls == CARLA_TRAFFIC_LIGHT else None
-        out.append((index, cls, b, state))
+        if b[2] > b[0] and b[3] > b[1]:
+            found.append((index, cls, b, cls == CARLA_TRAFFIC_LIGHT))
     if unboxed_heads:
-        for k, (b, certain) in enumerate(carla_lights.unboxed_heads().get(label_path.stem, ())):
-            state = lamp_state.classify_box(image_bgr, b).state if certain else None
-            out.append((len(rows) + k, CARLA_TRAFFIC_LIGHT, b, state))
-    return out
+        found += [(len(rows) + k, CARLA_TRAFFIC_LIGHT, b, certain)
+                  for k, (b, certain) in enumerate(carla_lights.unboxed_heads().get(label_path.stem, ()))]
+    return [(index, cls, b, lamp_state.classify_box(image_bgr, b).state if read else None)
+            for index, cls, b, read in found]
 
 
 def load_carla_frame(images_dir: Path, labels_dir: Path, stem: str, stats: Counter | None = None,
