@@ -144,7 +144,8 @@ def test_dataset_bad_settings_are_one_line_errors(tmp_path, capsys, argv, said):
     ({"low_res_range": (0.0, 0.5)}, "low_res_range"),
     ({"windows_per_frame": (1, -2)}, "windows_per_frame"),
     ({"carla_sign_types": "yes"}, "carla_sign_types='yes'"),
-    ({"unboxed_heads": 1}, "unboxed_heads=1"),
+    ({"unboxed_heads": True}, "unboxed_heads=True"),  # a round number since the second round, not a switch
+    ({"unboxed_heads": 3}, "from 0 (none) to 2"),
     ({"camera_corruption_p": 0.5, "camera_corruption_kinds": ()}, "at least one name"),
 ])
 def test_dataset_config_refuses_what_the_builder_cannot_use(values, said):
@@ -154,7 +155,7 @@ def test_dataset_config_refuses_what_the_builder_cannot_use(values, said):
 
 
 @pytest.mark.parametrize("values", [{}, {"real_lights_per_frame": ()}, {"upscale_p": 0.5, "downscale_p": 0.5},
-                                    {"signs_per_frame": (0,)}, {"rare_state_variants": {}}])
+                                    {"signs_per_frame": (0,)}, {"rare_state_variants": {}}, {"unboxed_heads": 2}])
 def test_dataset_config_accepts_the_edges(values):
     ds.DatasetConfig(**values)
 

@@ -15,12 +15,12 @@ needs_data = pytest.mark.skipif(not (DATA / "carla_od" / "images").is_dir(), rea
 @needs_data
 def test_every_light_box_of_the_town_is_on_a_page(tmp_path):
     summary = label_sheets.write_label_sheets(tmp_path, DATA, ["Town02"])
-    # the held-out town: the pack's 126 boxes and the 9 heads it does not box (carla_lights: 1 reads red)
-    assert summary["counts"] == {"red": 92, "yellow": 3, "green": 13, "ignored": 27}
+    # the held-out town: the pack's 126 boxes and the 14 heads it does not box (carla_lights, both rounds: 2 read red)
+    assert summary["counts"] == {"red": 93, "yellow": 3, "green": 13, "ignored": 31}
     pages = {Path(p).name for p in summary["sheets"]}
     assert pages == {"labels_red_1.png", "labels_yellow_1.png", "labels_green_1.png", "labels_ignored_1.png"}
     sheet = cv2.imread(str(tmp_path / "labels_red_1.png"))
-    rows = -(-92 // 10)
+    rows = -(-93 // 10)
     assert sheet.shape[0] == 30 + rows * (112 + 26) and sheet.shape[1] == 10 * 112
 
 
@@ -33,7 +33,7 @@ def test_caption_names_the_frame_and_the_label_line():
 def test_relit_sheets_show_the_synthetic_yellows_of_the_town(tmp_path):
     summary = label_sheets.write_label_sheets(tmp_path, DATA, ["Town02"], relit=True)
     relit = summary["counts"]["relit_yellow"]
-    assert list(summary["counts"]) == ["relit_yellow"] and 0 < relit <= 91 + 13  # at most its red and green heads
+    assert list(summary["counts"]) == ["relit_yellow"] and 0 < relit <= 93 + 13  # at most its red and green heads
     assert {Path(p).name for p in summary["sheets"]} == {f"labels_relit_yellow_{k + 1}.png"
                                                          for k in range(-(-relit // 100))}
 

@@ -115,9 +115,10 @@ class DatasetConfig:
     carla_sign_types: bool = False
     # share of the pasted speed-limit signs cut from those CARLA signs instead of an icon or a GTSRB crop; 0 = none
     carla_sign_paste_p: float = 0.0
-    # the heads the pack does not box, found by eye (``carla_lights``), added to its boxes in every town, the
-    # held-out one too; off keeps the labels (and draws) of a build without it
-    unboxed_heads: bool = False
+    # the heads the pack does not box that search rounds 1 to N found by eye (``carla_lights``; 1: the frames as
+    # they are, 2: also enlarged 1.6x), added to its boxes in every town, the held-out one too; 0 keeps the labels
+    # (and draws) of a build without them
+    unboxed_heads: int = 0
     # share of training composites seen as the LMDrive rig's stitched panorama before their tiles are cut
     # (``panorama``: objects 1.6x their size, re-sampled, the frame's content amid padding), as the pipeline sees
     # the agent's cameras; their tiles are never enlarged further; 0 keeps the draws of a build without it
@@ -192,12 +193,12 @@ def read_yolo_labels(path: Path) -> list[tuple[int, list[float]]]:
     return rows
 
 
-def carla_boxes(image_bgr: np.ndarray, label_path: Path, unboxed_heads: bool = False
+def carla_boxes(image_bgr: np.ndarray, label_path: Path, unboxed_heads: int = 0
                 ) -> list[tuple[int, int, tuple[int, int, int, int], str | None]]:
     """The traffic-light and traffic-sign boxes of one CARLA frame: (label line, CARLA class, integer pixel box,
     lamp state; None for signs and for lights without a readable lit lamp). Empty boxes are left out. With
-    ``unboxed_heads`` the heads the pack does not box (:mod:`carla_lights`) follow, numbered on from the label
-    lines, an uncertain one without a state. The one reading of the labels that the dataset and the label
+    ``unboxed_heads`` = N the heads the pack does not box that search rounds 1 to N found (:mod:`carla_lights`)
+    follow, numbered on from the label lines, an uncertain one without a state. The one reading of the labels that the dataset and the label
     sheets share."""
     H, W = image_bgr.shape[:2]
     rows = read_yolo_labels(label_path)
@@ -209,14 +210,14 @@ def carla_boxes(image_bgr: np.ndarray, label_path: Path, unboxed_heads: bool = F
         if b[2] > b[0] and b[3] > b[1]:
             found.append((index, cls, b, cls == CARLA_TRAFFIC_LIGHT))
     if unboxed_heads:
-        found += [(len(rows) + k, CARLA_TRAFFIC_LIGHT, b, certain)
-                  for k, (b, certain) in enumerate(carla_lights.unboxed_heads().get(label_path.stem, ()))]
+        added = carla_lights.unboxed_heads(unboxed_heads).get(label_path.stem, ())
+        found += [(len(rows) + k, CARLA_TRAFFIC_LIGHT, b, certain) for k, (b, certain) in enumerate(added)]
     return [(index, cls, b, lamp_state.classify_box(image_bgr, b).state if read else None)
             for index, cls, b, read in found]
 
 
 def load_carla_frame(images_dir: Path, labels_dir: Path, stem: str, stats: Counter | None = None,
-                     sign_types: dict[tuple[str, int], str] | None = None, unboxed_heads: bool = False) -> Frame:
+                     sign_types: dict[tuple[str, int], str] | None = None, unboxed_heads: int = 0) -> Frame:
     """Read one CARLA frame, derive light states, mask ignored lights and the signs ``sign_types`` (see
     :mod:`carla_signs`) does not type (all of them without it); ``unboxed_heads``: see :func:`carla_boxes`."""
     im = cv2.imread(str(images_dir / f"{stem}.jpg"), cv2.IMREAD_COLOR)
@@ -503,7 +504,8 @@ def build_dataset(out_dir: str | Path, cfg: DatasetConfig | None = None, limit_f
         "light_states_by_split": {s: dict(c) for s, c in light_stats_by_split.items()},
         "carla_signs_masked": light_stats.get("carla_sign_masked", 0),
         "carla_signs_typed": light_stats.get("carla_sign_typed", 0),
-        "unboxed_heads_added": (sum(len(v) for k, v in carla_lights.unboxed_heads().items() if k in stems)
+        "unboxed_heads_added": (sum(len(v) for k, v in carla_lights.unboxed_heads(cfg.unboxed_heads).items()
+                                    if k in stems)
                                 if cfg.unboxed_heads else 0),
         "sign_origins": {s: dict(c) for s, c in origin_counts.items() if c},
         "gtsrb_tracks": {s: len(v) for s, v in tracks.items()},

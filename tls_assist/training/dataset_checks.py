@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 from tls_assist.cli.outputs import check_output_folder
 from tls_assist.errors import InputError
-from tls_assist.training import compose, corruptions
+from tls_assist.training import carla_lights, compose, corruptions
 from tls_assist.types import LIGHT_STATES
 
 if TYPE_CHECKING:
@@ -28,7 +28,7 @@ _COUNTS = {"seed": 0, "split_seed": 0, "tile": 1, "variants_per_frame": 1, "tile
 _RANGES = ("upscale_range", "downscale_range", "low_res_range", "sign_exposure_ratio")
 _DRAWS = {"signs_per_frame": False, "real_lights_per_frame": True, "distractors_per_frame": True,
           "windows_per_frame": True}  # drawn uniformly: may the tuple be empty (= none)?
-_SWITCHES = ("rare_state_centre", "carla_sign_types", "unboxed_heads")
+_SWITCHES = ("rare_state_centre", "carla_sign_types")
 
 
 def _is_number(v) -> bool:
@@ -66,6 +66,10 @@ def check_config(cfg: "DatasetConfig") -> None:
     for name in _SWITCHES:
         if not isinstance(getattr(cfg, name), bool):
             bad(name, "true or false")
+    if not (_is_count(cfg.unboxed_heads, 0) and (cfg.unboxed_heads == 0
+                                                 or cfg.unboxed_heads <= carla_lights.last_round())):
+        bad("unboxed_heads", f"a search round of carla_light_gaps.json from 0 (none) to {carla_lights.last_round()}: "
+                             "its heads of rounds 1 to it join the pack's boxes")
     if not (isinstance(cfg.rare_state_variants, dict) and all(k in LIGHT_STATES and _is_count(v, 0)
                                                              for k, v in cfg.rare_state_variants.items())):
         bad("rare_state_variants", f"a mapping of light states ({', '.join(LIGHT_STATES)}) to whole numbers >= 0, "

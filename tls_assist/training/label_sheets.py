@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from tls_assist.evaluation.contact_sheet import render_sheet
-from tls_assist.training import lamp_state, relight
+from tls_assist.training import carla_lights, lamp_state, relight
 from tls_assist.cli.outputs import check_output_folder, refuse_overwriting
 from tls_assist.errors import InputError
 from tls_assist.training.dataset import CARLA_TRAFFIC_LIGHT, carla_boxes, default_data_root, list_carla
@@ -59,7 +59,8 @@ def light_labels(data_root: str | Path, towns: Sequence[str]) -> tuple[list[Labe
         image = cv2.imread(str(root / "images" / f"{stem}.jpg"), cv2.IMREAD_COLOR)
         if image is None:
             raise FileNotFoundError(root / "images" / f"{stem}.jpg")
-        for index, cls, box, state in carla_boxes(image, root / "labels" / f"{stem}.txt", unboxed_heads=True):
+        for index, cls, box, state in carla_boxes(image, root / "labels" / f"{stem}.txt",
+                                                  unboxed_heads=carla_lights.last_round()):
             if cls == CARLA_TRAFFIC_LIGHT:
                 cases.append(LabelCase(f"{stem}.jpg", tuple(float(v) for v in box), state or "ignored", index))
                 pixels[f"{stem}.jpg"] = image
