@@ -207,7 +207,7 @@ def test_train_mistakes_are_one_line_errors_before_any_work(tmp_path, capsys, of
 @pytest.fixture
 def classifier_onnx() -> bytes:
     """A tiny ONNX model shaped like a crop classifier: input ``crops``, class names as a list."""
-    onnx = pytest.importorskip("onnx")
+    pytest.importorskip("onnx")
     from onnx import TensorProto, helper
 
     graph = helper.make_graph([helper.make_node("Identity", ["crops"], ["probs"])], "cls",

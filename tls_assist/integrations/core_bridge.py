@@ -9,8 +9,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
-
 from tls_assist.config import PipelineConfig, load_config
 from tls_assist.errors import ConfigError
 from tls_assist.integrations.settings import MODES, PASSIVE_MODES

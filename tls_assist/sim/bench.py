@@ -77,7 +77,7 @@ def render_markdown(doc: dict[str, Any], title: str = "Closed-loop benchmark (Me
                      f"{'met' if t['violation_target_met'] else 'NOT met'})")
     if "ds_gap_to_oracle_pct" in t:
         g = t["ds_gap_to_oracle_pct"]
-        lines.append(f"- Driving score vs oracle: " + ("n/a" if g is None else f"{g:.1f}% below")
+        lines.append("- Driving score vs oracle: " + ("n/a" if g is None else f"{g:.1f}% below")
                      + f" (target <= 5%: {'met' if t['ds_target_met'] else 'NOT met'})")
     lines.append("")
     lines.append("Per route (DS / RC / IS):")

@@ -202,7 +202,7 @@ def step_assets(say: Callable[[str], None]) -> None:
         dest = assets / "models" / sub.name
         if not dest.exists():
             shutil.copytree(sub, dest)
-    say(f"  copied models/vehicle/<type> to models/<type> (0.4 paths)")
+    say("  copied models/vehicle/<type> to models/<type> (0.4 paths)")
     for rel, kind in NEW_TEXTURES:
         path = assets / "textures" / rel
         if not path.exists():

@@ -9,7 +9,7 @@ long ~ 450-900 m of driven route.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 LIGHT_STATES = ("red", "yellow", "green")
 

@@ -4,10 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable
-
-import numpy as np
 
 from tls_assist.sim import scoring
 from tls_assist.sim.agents import make_source
