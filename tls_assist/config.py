@@ -2,6 +2,8 @@
 
 The defaults are the paper's. ``default.yaml`` (shipped next to this file) and the README's parameter table are
 generated from these declarations (``tls-assist config --yaml`` / ``--markdown``) and a test checks they agree.
+The dataset builder declares its settings with the same :func:`param` (``training/dataset.py``), and its README
+table comes from the same :func:`parameter_table`.
 """
 
 from __future__ import annotations
@@ -446,17 +448,27 @@ def _walk(obj: Any, prefix: str = ""):
         if dataclasses.is_dataclass(value):
             yield from _walk(value, f"{prefix}{f.name}.")
         else:
-            yield f"{prefix}{f.name}", value, f.metadata.get("meaning", ""), f.metadata.get("choices")
+            yield f"{prefix}{f.name}", value, f.metadata
 
 
-def parameter_table(config: PipelineConfig | None = None) -> str:
-    """Markdown table of every key, its default and its meaning (the README embeds it)."""
+def _shown(value: Any) -> str:
+    """A default as YAML writes it in flow style (a tuple as a list)."""
+    if isinstance(value, tuple):
+        value = list(value)
+    shown = yaml.safe_dump(value, default_flow_style=True, sort_keys=False).strip()
+    return shown.removesuffix("\n...").removesuffix("...").strip()
+
+
+def parameter_table(config: Any = None) -> str:
+    """Markdown table of every key of ``config`` (a dataclass of :func:`param` fields; the pipeline's by default),
+    its default and its meaning (the READMEs embed them). A field whose default depends on the machine says what
+    it is instead (its ``shown`` metadata)."""
     rows = ["| key | default | meaning |", "|---|---|---|"]
-    for key, value, meaning, choices in _walk(config or PipelineConfig()):
-        shown = yaml.safe_dump(value, default_flow_style=True, sort_keys=False).strip()
-        shown = shown.removesuffix("\n...").removesuffix("...").strip()
+    for key, value, meta in _walk(config if config is not None else PipelineConfig()):
+        shown = meta.get("shown") or f"`{_shown(value)}`"
+        choices = meta.get("choices")
         extra = f" ({' / '.join(map(str, choices))})" if choices else ""
-        rows.append(f"| `{key}` | `{shown}` | {meaning}{extra} |")
+        rows.append(f"| `{key}` | {shown} | {meta.get('meaning', '')}{extra} |")
     return "\n".join(rows) + "\n"
 
 

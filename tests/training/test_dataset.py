@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -59,6 +60,24 @@ def test_cut_tile_masks_the_cut_box():
 )
 def test_yolo_lines(boxes, w, h, expected):
     assert ds.yolo_lines(boxes, w, h) == expected
+
+
+def test_readme_settings_table_is_current():
+    readme = Path(ds.__file__).with_name("README.md").read_text()
+    assert ds.settings_table() in readme, ("run: python -m tls_assist.training dataset --settings, and paste it into "
+                                           "tls_assist/training/README.md")
+
+
+def test_every_setting_has_a_meaning_and_the_table_a_row():
+    table = ds.settings_table()
+    for f in dataclasses.fields(ds.DatasetConfig):
+        assert f.metadata.get("meaning"), f.name
+        assert f"| `{f.name}` |" in table
+
+
+def test_the_settings_flag_prints_the_table(capsys):
+    assert ds.main(["--settings"]) == 0
+    assert capsys.readouterr().out == ds.settings_table()
 
 
 def test_data_yaml_quotes_names(tmp_path):

@@ -48,6 +48,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from tls_assist.config import param, parameter_table
 from tls_assist.training import (carla_lights, carla_signs, compose, corruptions, lamp_state, negatives, panorama,
                                  relight)
 from tls_assist.training.dataset_checks import check_config, check_data_root, check_output_dir
@@ -79,81 +80,112 @@ def default_data_root() -> str:
     return str(beside if beside.is_dir() else DEVELOPER_DATA)
 
 
+#: What the fields added after the first model leave as they were: each defaults to its old draws, so a build
+#: without it is byte-identical to one made before it existed.
+_OLD_DRAWS = "0 keeps the draws of a build without it"
+
+
 @dataclass
 class DatasetConfig:
-    data_root: str = field(default_factory=default_data_root)
-    seed: int = 0
-    tile: int = 320
-    variants_per_frame: int = 2  # composites per training frame
-    tiles_per_variant: int = 1  # object-centred tiles per composite
-    upscale_p: float = 0.5  # share of object tiles cut at 1.5-2x
-    upscale_range: tuple = (1.5, 2.0)
-    # share of object tiles cut from a larger window and shrunk (Town01's near lights, >100 px, seen at the
-    # 15-50 px they have farther away); 0 keeps the draws, and so the dataset, of a build without it
-    downscale_p: float = 0.0
-    downscale_range: tuple = (0.35, 0.7)
-    downscale_min_px: float = 15.0  # a shrunk tile keeps its centre object at least this tall
-    negative_tiles: int = 200  # random tiles (any content) from training frames, extra
-    light_centre_p: float = 0.6  # an object tile centres on a light (if the frame has one) with this chance
-    rare_state_variants: dict = field(default_factory=lambda: {"yellow": 6, "green": 3})  # oversample frames
-    # the extra variants of an oversampled frame centre their tile on a light of the rare state (otherwise the
-    # frame's many reds take most of them); False keeps the draws of a build without it
-    rare_state_centre: bool = False
-    val_tiles_per_frame: int = 1
-    signs_per_frame: tuple = (0, 1, 1, 2, 2, 3)  # drawn uniformly
-    # real traffic-light heads pasted per training composite, drawn uniformly; () = none (CARLA heads only)
-    real_lights_per_frame: tuple = ()
-    # unlabelled look-alikes of a head (``negatives.paste_distractors``) pasted per training composite, drawn
-    # uniformly; () = none
-    distractors_per_frame: tuple = ()
-    # unlabelled windows (``negatives.paint_windows``: a frame around bright panes of one random hue) painted per
-    # training composite, drawn uniformly; () = none
-    windows_per_frame: tuple = ()
-    # chance that a CARLA red / green head of a training composite is relit as yellow (``relight``); 0 = none
-    yellow_relight_p: float = 0.0
-    # CARLA's own signs typed by eye (``carla_signs``): positives in the training frames instead of masked
-    carla_sign_types: bool = False
-    # share of the pasted speed-limit signs cut from those CARLA signs instead of an icon or a GTSRB crop; 0 = none
-    carla_sign_paste_p: float = 0.0
-    # the heads the pack does not box that search rounds 1 to N found by eye (``carla_lights``; 1: the frames as
-    # they are, 2: also enlarged 1.6x), added to its boxes in every town, the held-out one too; 0 keeps the labels
-    # (and draws) of a build without them
-    unboxed_heads: int = 0
-    # share of training composites seen as the LMDrive rig's stitched panorama before their tiles are cut
-    # (``panorama``: objects 1.6x their size, re-sampled, the frame's content amid padding), as the pipeline sees
-    # the agent's cameras; their tiles are never enlarged further; 0 keeps the draws of a build without it
-    panorama_p: float = 0.0
-    # share of training tiles seen at a lower resolution: shrunk by a factor from ``low_res_range`` and enlarged
-    # back (``low_res``), as the pipeline enlarges a camera image smaller than ``detection.min_imgsz``: a small
-    # head then shows as a blur a pixel or two wider than its box; 0 keeps the draws of a build without it
-    low_res_p: float = 0.0
-    low_res_range: tuple = (0.4, 0.75)
-    # share of the icons and GTSRB crops pasted into training composites darkened to the frame's light
-    # (``compose.expose_to_scene``): their white at a ratio from ``sign_exposure_ratio`` times the median
-    # luminance around them, as CARLA renders its own signs (icons pasted as they are: 3.8x); 0 keeps the draws
-    # of a build without it
-    sign_exposure_p: float = 0.0
-    sign_exposure_ratio: tuple = compose.SCENE_EXPOSURE_RATIO
-    # share of training tiles under one camera corruption (``corruptions``: a kind of ``camera_corruption_kinds``
-    # and a severity 1-3, drawn uniformly), as a real camera shows the scene; the kinds left out of the default
-    # (defocus, underexposure) stay unseen, so their held-out sets still measure generalisation; 0 keeps the
-    # draws of a build without it
-    camera_corruption_p: float = 0.0
-    camera_corruption_kinds: tuple = ("noise", "jpeg", "motion_blur", "haze", "colour_cast")
-    gtsrb_val_fraction: float = 0.2
-    # seed of the draw of the held-out GTSRB tracks, apart from ``seed`` (the composites' draws): datasets built
-    # with other seeds then hold out the same tracks, so a model trained on one is never evaluated on tracks it
-    # trained on in another's held-out sets
-    split_seed: int = 0
-    min_visible: float = 0.5  # a box cut by a tile edge is kept if >= this share is inside, else masked
-    min_box_px: float = 3.0
-    jpeg_quality: int = 92
+    """The builder's settings (``--set KEY=VALUE``; ``tls-assist train --dataset-set``): each declared once with
+    its default and meaning, and the training README's settings table generated from them."""
+    data_root: str = field(default_factory=default_data_root, metadata={
+        "meaning": "folder holding the data packs (carla_od, icons, gtsrb_crops, tl_crops)",
+        "shown": "$TLS_ASSIST_DATA, else shared/data beside the repository"})
+    seed: int = param(0, "draws the composites (the held-out GTSRB tracks are split_seed's)")
+    tile: int = param(320, "side of a training tile in pixels")
+    variants_per_frame: int = param(2, "composites per training frame")
+    tiles_per_variant: int = param(1, "object-centred tiles per composite")
+    upscale_p: float = param(0.5, "share of object tiles cut from a smaller window and enlarged by a factor from "
+                                  "upscale_range")
+    upscale_range: tuple = param((1.5, 2.0), "enlargement of an upscaled tile, low and high")
+    downscale_p: float = param(0.0, "share of object tiles cut from a larger window and shrunk by a factor from "
+                                    "downscale_range, the centre object kept at downscale_min_px or more: Town01's "
+                                    f"near heads of 100+ px seen at the 15-50 px they have farther away; {_OLD_DRAWS}")
+    downscale_range: tuple = param((0.35, 0.7), "shrinking of a downscaled tile, low and high")
+    downscale_min_px: float = param(15.0, "a shrunk tile keeps its centre object at least this tall (pixels)")
+    negative_tiles: int = param(200, "random tiles (any content) from training frames, extra")
+    light_centre_p: float = param(0.6, "an object tile centres on a light (if the frame has one) with this chance")
+    rare_state_variants: dict = param({"yellow": 6, "green": 3}, "extra composites of a frame holding a light of "
+                                                                  "this state (oversampling the rare states)")
+    rare_state_centre: bool = param(False, "the extra composites of an oversampled frame centre their tile on a "
+                                           "light of the rare state, not on the frame's many reds; false keeps the "
+                                           "draws of a build without it")
+    val_tiles_per_frame: int = param(1, "object-centred tiles per held-out frame (the val_tiles split)")
+    signs_per_frame: tuple = param((0, 1, 1, 2, 2, 3), "signs pasted per composite (icons and GTSRB crops), drawn "
+                                                        "uniformly")
+    real_lights_per_frame: tuple = param((), "real traffic-light heads of tl_crops' train split, 10-90 px, pasted "
+                                             "above the horizon of each training composite, drawn uniformly (e.g. "
+                                             "[0,1,1,2]; CARLA renders one style of head, photographs show many); "
+                                             "[] = none, a generator of its own")
+    distractors_per_frame: tuple = param((), "unlabelled look-alikes of a head pasted per training composite, "
+                                             "drawn uniformly: a head-shaped patch of the frame around a "
+                                             "lamp-coloured spot that is no labelled light, hue turned at random "
+                                             "(negatives.paste_distractors); [] = none, a generator of its own")
+    windows_per_frame: tuple = param((), "unlabelled windows painted per training composite, drawn uniformly: a "
+                                         "frame around bright panes of one random hue (negatives.paint_windows); "
+                                         "[] = none, a generator of its own")
+    yellow_relight_p: float = param(0.0, "chance that a CARLA red or green head of >= 10 px in a training "
+                                         "composite is relit as amber (relight: its lit lamp's band swapped with "
+                                         "the dark middle lamp's, hue turned), kept only if the lamp rule reads "
+                                         "it yellow; the training towns hold 8 readable yellows against 487 red "
+                                         f"and green heads; {_OLD_DRAWS}")
+    carla_sign_types: bool = param(False, "CARLA's own signs of the training towns typed by eye "
+                                          "(carla_sign_types.json) become positives instead of being masked; the "
+                                          "rest stay masked")
+    carla_sign_paste_p: float = param(0.0, "share of the pasted speed-limit signs cut from those CARLA signs, with "
+                                           "a border of their own scene, at most twice their height, instead of an "
+                                           "icon or a GTSRB crop (without them the detector finds 6 of the held-out "
+                                           "town's 13 typed CARLA signs); 0 = none")
+    unboxed_heads: int = param(0, "the heads the pack does not box that search rounds 1 to N found by eye "
+                                  "(carla_light_gaps.json; 1: the frames as they are, 2: also enlarged 1.6x), "
+                                  "added to its boxes in every town, the held-out one too: a state from the lamp "
+                                  "rule where a lamp reads, masked otherwise; a later round leaves the builds of "
+                                  "the earlier ones as they were; 0 keeps the labels (and draws) of a build "
+                                  "without them")
+    panorama_p: float = param(0.0, "share of training composites seen as the LMDrive rig's stitched panorama "
+                                   "before their tiles are cut (panorama: objects 1.6x their size, re-sampled, the "
+                                   "frame's content amid padding), as the pipeline sees the agent's cameras; their "
+                                   f"tiles are never enlarged further; {_OLD_DRAWS}")
+    low_res_p: float = param(0.0, "share of training tiles shrunk by a factor from low_res_range (area "
+                                  "averaging) and enlarged back bilinearly, as the pipeline enlarges a camera image "
+                                  "smaller than detection.min_imgsz: a head 2.5-4 px wide then shows as a blur a "
+                                  f"pixel or two wider than its box; {_OLD_DRAWS}")
+    low_res_range: tuple = param((0.4, 0.75), "shrinking of a low-resolution tile, low and high")
+    sign_exposure_p: float = param(0.0, "share of the icons and GTSRB crops pasted into training composites "
+                                        "darkened to the frame's light (compose.expose_to_scene): their white at a "
+                                        "ratio from sign_exposure_ratio times the median luminance around them, as "
+                                        "CARLA renders its own signs (the training towns' typed signs at 1.1-2.9x, "
+                                        f"an icon pasted as it is 3.8x, a GTSRB photo 3.0x); {_OLD_DRAWS}")
+    sign_exposure_ratio: tuple = param(compose.SCENE_EXPOSURE_RATIO, "white of an exposed sign over the median "
+                                                                     "luminance around it, low and high")
+    camera_corruption_p: float = param(0.0, "share of training tiles under one camera corruption (corruptions: a "
+                                            "kind of camera_corruption_kinds at a severity of 1-3, drawn "
+                                            "uniformly), as a real camera shows the scene; the kinds left out of "
+                                            "the default (defocus, underexposure) stay unseen, so their held-out "
+                                            f"sets still measure generalisation; {_OLD_DRAWS}")
+    camera_corruption_kinds: tuple = param(("noise", "jpeg", "motion_blur", "haze", "colour_cast"),
+                                           "the corruptions camera_corruption_p draws from")
+    gtsrb_val_fraction: float = param(0.2, "share of the GTSRB tracks (first 5 digits of the file name) held out "
+                                           "for the held-out sets, whole tracks")
+    split_seed: int = param(0, "draws the held-out GTSRB tracks, apart from seed: datasets built with other seeds "
+                               "hold out the same tracks, so a model trained on one is never evaluated on tracks "
+                               "it trained on in another's held-out sets")
+    min_visible: float = param(0.5, "a box cut by a tile edge is kept if at least this share is inside, else "
+                                    "masked")
+    min_box_px: float = param(3.0, "a box left shorter than this in a tile (pixels) is masked, not labelled")
+    jpeg_quality: int = param(92, "JPEG quality of the written images")
 
     def __post_init__(self) -> None:
         check_config(self)
 
     def to_json(self) -> dict:
         return asdict(self)
+
+
+def settings_table() -> str:
+    """Every :class:`DatasetConfig` field, its default and its meaning, as a Markdown table."""
+    return parameter_table(DatasetConfig())
 
 
 def gtsrb_tracks(cfg: DatasetConfig) -> dict[str, set]:
@@ -528,11 +560,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m tls_assist.training dataset",
                                  description="build the tls-assist YOLO dataset")
-    ap.add_argument("out_dir")
+    ap.add_argument("out_dir", nargs="?", help="the folder to write the dataset to")
+    ap.add_argument("--settings", action="store_true",
+                    help="print every --set KEY with its default and meaning (the Markdown table that "
+                         "tls_assist/training/README.md embeds) and exit")
     ap.add_argument("--data-root", default=None, help="the data packs (default: $TLS_ASSIST_DATA or shared/data)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="a DatasetConfig field, e.g. downscale_p=0.3 (repeatable)")
+                    help="a DatasetConfig field, e.g. downscale_p=0.3 (repeatable; --settings lists them)")
     ap.add_argument("--val-variants", action="store_true",
                     help="also write the extra held-out sets: signs of one origin (data_val_icon.yaml, "
                          "data_val_gtsrb.yaml), real traffic-light heads of the tl_crops test split "
@@ -548,6 +583,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "camera corruptions, data_val_<NAME><SEVERITY>.yaml; severity 1-3, default 2; 'all' = "
                          f"every corruption ({', '.join(CORRUPTIONS)}); see tls_assist/training/corruptions.py")
     a = ap.parse_args(argv)
+    if a.settings:
+        print(settings_table(), end="")
+        return 0
+    if a.out_dir is None:
+        ap.error("the following arguments are required: out_dir (or --settings)")
     if not a.val_variants and (a.val_scales is not None or a.val_corruptions):
         # refused before the build: the held-out sets asked for would otherwise be silently missing
         ap.error("--val-scales and --val-corruptions choose among the extra held-out sets: add --val-variants")
