@@ -230,8 +230,8 @@ def carla_boxes(image_bgr: np.ndarray, label_path: Path, unboxed_heads: int = 0
     """The traffic-light and traffic-sign boxes of one CARLA frame: (label line, CARLA class, integer pixel box,
     lamp state; None for signs and for lights without a readable lit lamp). Empty boxes are left out. With
     ``unboxed_heads`` = N the heads the pack does not box that search rounds 1 to N found (:mod:`carla_lights`)
-    follow, numbered on from the label lines, an uncertain one without a state. The one reading of the labels that the dataset and the label
-    sheets share."""
+    follow, numbered on from the label lines, an uncertain one without a state. The one reading of the labels
+    that the dataset and the label sheets share."""
     H, W = image_bgr.shape[:2]
     rows = read_yolo_labels(label_path)
     found = []  # (label line, CARLA class, box, whether its lamp is to be read)
