@@ -223,3 +223,32 @@ def test_a_classifier_without_out_is_written_beside_its_dataset(dataset, family,
     written = default_out(Path(dataset), family)
     assert written == Path(out)
     assert PACKAGE_DIR / "models" not in written.resolve().parents
+
+
+@pytest.mark.parametrize("crop_size, context", [(40, 1.25), (24, 2.0), (48, 1.5)])
+def test_crops_are_cut_at_the_size_and_context_asked(tmp_path, crop_size, context):
+    """A white 20 x 20 light on grey fills 1 / context of each side of its crop, centred."""
+    rgb = np.full((380, 640, 3), 90, np.uint8)
+    rgb[90:110, 310:330] = 255
+    images, labels = one_image_dataset(tmp_path, rgb, f"{ALL_CLASSES.index('red')} {320 / 640} {100 / 380} "
+                                                      f"{20 / 640} {20 / 380}\n")
+    x, y, _ = collect_crops(images, labels, FAMILIES["lights"], None, np.random.default_rng(0), copies=1, jitter=0.0,
+                            random_backgrounds=0, crop_size=crop_size, context=context)
+    assert x.shape == (1, 3, crop_size, crop_size) and FAMILIES["lights"][y[0]] == "red"
+    white = (x[0].astype(np.float32).min(axis=0) > 0.9).sum(axis=0)  # white pixels per column
+    assert white.max() == pytest.approx(crop_size / context, abs=2)
+    assert white[crop_size // 2] == white.max()
+
+
+def test_a_classifier_exported_at_its_own_crop_shape_is_read_so_by_the_pipeline(tmp_path):
+    pytest.importorskip("torch", reason="the [train] extra (torch, Ultralytics) is not installed")
+    pytest.importorskip("onnx", reason="the [train] extra (torch, Ultralytics) is not installed")
+    from tls_assist.detection.crop_classifier import CropClassifier
+    from tls_assist.training.crop_classifier import build_net, export
+
+    classes = FAMILIES["lights"]
+    export(build_net(len(classes)).eval(), tmp_path / "c.onnx", classes, "lights", crop_size=24, context=2.0)
+    classifier = CropClassifier(tmp_path / "c.onnx")
+    assert (classifier.size, classifier.context, classifier.classes) == (24, 2.0, list(classes))
+    probs = classifier.probabilities(np.full((100, 100, 3), 90, np.uint8), [(40, 30, 50, 60), (0, 0, 10, 10)])
+    assert probs.shape == (2, len(classes)) and np.allclose(probs.sum(axis=1), 1.0, atol=1e-5)

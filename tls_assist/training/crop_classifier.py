@@ -61,6 +61,8 @@ CROP_SIZE = 40
 CONTEXT = 1.25  # crop side = 1.25 x the box's longer side: the sign's rim and a little of what surrounds it
 JITTER = 0.12  # centre shift and scale change, as a share of the box side
 POSITIVE_COPIES = 4
+MIN_CROP_SIZE = 8  # three 2x poolings leave a 1x1 map
+MAX_CONTEXT = 4.0  # beyond it a 10 px head is a speck in a crop of its street
 REAL_COPIES = 2  # each real photo twice (once jittered): ~1/3 of the light positives, CARLA keeps the majority
 RECIPE = {"crop_size": CROP_SIZE, "context": CONTEXT, "jitter": JITTER, "positive_copies": POSITIVE_COPIES,
           "epochs": 14, "batch": 128, "lr": 2e-3, "weight_decay": 1e-4, "hard_negative_conf": 0.05,
@@ -110,13 +112,15 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
                   random_backgrounds: int = RECIPE["random_backgrounds_per_image"],
                   other_family_proposals: int = RECIPE["other_family_proposals"],
                   other_family_parts: int = RECIPE["other_family_parts"],
-                  other_family_poles: int = RECIPE["other_family_poles"]) -> tuple[np.ndarray, np.ndarray, dict]:
-    """(N, 3, S, S) float16 crops, (N,) indices into ``classes`` (whose last entry is ``background``), and
-    counts of where they came from. ``other_family_proposals``: background crops (the first as proposed, the
-    rest jittered) per detector proposal of the family that lies on an object of the other family only.
-    ``other_family_parts``: background crops per labelled object of the other family, each of a random part
-    of it (:func:`_part`). ``other_family_poles``: background crops per labelled sign, for the light classifier,
-    each of the sign and its pole boxed as a head (:func:`_on_its_pole`)."""
+                  other_family_poles: int = RECIPE["other_family_poles"], crop_size: int = CROP_SIZE,
+                  context: float = CONTEXT) -> tuple[np.ndarray, np.ndarray, dict]:
+    """(N, 3, S, S) float16 crops (S = ``crop_size``, each ``context`` times its box's longer side), (N,)
+    indices into ``classes`` (whose last entry is ``background``), and counts of where they came from.
+    ``other_family_proposals``: background crops (the first as proposed, the rest jittered) per detector
+    proposal of the family that lies on an object of the other family only. ``other_family_parts``: background
+    crops per labelled object of the other family, each of a random part of it (:func:`_part`).
+    ``other_family_poles``: background crops per labelled sign, for the light classifier, each of the sign and
+    its pole boxed as a head (:func:`_on_its_pole`)."""
     family = set(classes) - {BACKGROUND}
     background = list(classes).index(BACKGROUND)
     crops, labels = [], []
@@ -189,12 +193,12 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
             cls.append(background)
             counts["colour_spot"] += 1
         if boxes:
-            crops.append(crop_batch(image, boxes, CROP_SIZE, CONTEXT).astype(np.float16))
+            crops.append(crop_batch(image, boxes, crop_size, context).astype(np.float16))
             labels.extend(cls)
         if windows:
             painted, window_boxes = paint_windows(image, [b for _, b in gt], rng, windows)
             if window_boxes:
-                crops.append(crop_batch(painted, window_boxes, CROP_SIZE, CONTEXT).astype(np.float16))
+                crops.append(crop_batch(painted, window_boxes, crop_size, context).astype(np.float16))
                 labels.extend([background] * len(window_boxes))
                 counts["window"] += len(window_boxes)
     if not crops:
@@ -204,7 +208,8 @@ def collect_crops(images_dir: Path, labels_dir: Path, classes: Sequence[str], de
 
 
 def real_light_crops(data_root: Path, split: str, classes: Sequence[str], rng: np.random.Generator, copies: int,
-                     jitter: float) -> tuple[np.ndarray, np.ndarray, dict]:
+                     jitter: float, crop_size: int = CROP_SIZE,
+                     context: float = CONTEXT) -> tuple[np.ndarray, np.ndarray, dict]:
     """Crops of real traffic-light photos (the ``tl_crops`` pack: tightly cropped heads, ``manifest.csv`` with
     the package's own train / test split), cut like a detection of the whole head."""
     import csv
@@ -224,7 +229,7 @@ def real_light_crops(data_root: Path, split: str, classes: Sequence[str], rng: n
         h, w = image.shape[:2]
         boxes = [(0.0, 0.0, float(w), float(h))]
         boxes += [_jitter(boxes[0], rng, jitter) for _ in range(copies - 1)]
-        crops.append(crop_batch(image, boxes, CROP_SIZE, CONTEXT).astype(np.float16))
+        crops.append(crop_batch(image, boxes, crop_size, context).astype(np.float16))
         labels += [list(classes).index(row["cls"])] * len(boxes)
     if not crops:
         raise ModelError(f"{manifest} lists no readable {split} crops of {list(classes)}")
@@ -339,17 +344,19 @@ def confusion(y_true: np.ndarray, y_pred: np.ndarray, classes: Sequence[str]) ->
             "matrix": {"rows_true_cols_pred": list(classes), "counts": m.tolist()}}
 
 
-def export(net, out: Path, classes: Sequence[str], family: str) -> None:
+def export(net, out: Path, classes: Sequence[str], family: str, crop_size: int = CROP_SIZE,
+           context: float = CONTEXT) -> None:
+    """The network with a softmax as ONNX; the metadata tells the pipeline how to cut its crops."""
     import onnx
     import torch
 
     out.parent.mkdir(parents=True, exist_ok=True)
     model = torch.nn.Sequential(net, torch.nn.Softmax(dim=1)).eval()
-    dummy = torch.zeros(1, 3, CROP_SIZE, CROP_SIZE)
+    dummy = torch.zeros(1, 3, crop_size, crop_size)
     torch.onnx.export(model, (dummy,), str(out), input_names=["crops"], output_names=["probs"], opset_version=17,
                       dynamic_axes={"crops": {0: "n"}, "probs": {0: "n"}}, dynamo=False)
     proto = onnx.load(str(out))
-    for key, value in {"names": repr(list(classes)), "imgsz": str(CROP_SIZE), "context": str(CONTEXT),
+    for key, value in {"names": repr(list(classes)), "imgsz": str(crop_size), "context": str(context),
                        "description": f"tls-assist {family} crop classifier (tls-assist train-classifier)"}.items():
         proto.metadata_props.add(key=key, value=value)
     onnx.save(proto, str(out))
@@ -401,6 +408,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--other-family-poles", type=int, default=RECIPE["other_family_poles"],
                     help="lights only: background crops per labelled sign of the sign and its pole boxed as a head "
                          f"(default {RECIPE['other_family_poles']} = none)")
+    ap.add_argument("--crop-size", type=int, default=RECIPE["crop_size"],
+                    help=f"side of the network's square input in px (default {RECIPE['crop_size']})")
+    ap.add_argument("--context", type=float, default=RECIPE["context"],
+                    help="each crop's side as a multiple of its box's longer side: how much of what surrounds the "
+                         f"object the classifier sees (default {RECIPE['context']})")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, default=RECIPE["epochs"])
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -430,11 +442,14 @@ def check_arguments(a: argparse.Namespace, out: Path) -> None:
                                  ("--colour-spots", a.colour_spots, 0), ("--windows", a.windows, 0),
                                  ("--other-family-proposals", a.other_family_proposals, 0),
                                  ("--other-family-parts", a.other_family_parts, 0),
-                                 ("--other-family-poles", a.other_family_poles, 0)):
+                                 ("--other-family-poles", a.other_family_poles, 0),
+                                 ("--crop-size", a.crop_size, MIN_CROP_SIZE)):
         if value < least:
             raise ConfigError(f"{option} {value}: expected a whole number >= {least}")
     if not 0.0 <= a.background_hue <= 1.0:  # also refuses nan
         raise ConfigError(f"--background-hue {a.background_hue}: expected a share between 0 and 1")
+    if not 1.0 <= a.context <= MAX_CONTEXT:  # also refuses nan
+        raise ConfigError(f"--context {a.context}: expected a multiple of the box's side from 1 to {MAX_CONTEXT}")
     report = report_path(a, out)
     inputs = [("the detector", a.detector)] if a.detector else []
     inputs += [(f"the dataset's {name}", a.dataset / name) for name in ("stats.json", "data.yaml", "data_full.yaml")]
@@ -479,7 +494,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                              a.random_backgrounds if train else RECIPE["random_backgrounds_per_image"],
                              a.other_family_proposals if train else min(1, a.other_family_proposals),
                              a.other_family_parts if train else min(1, a.other_family_parts),
-                             a.other_family_poles if train else min(1, a.other_family_poles))
+                             a.other_family_poles if train else min(1, a.other_family_poles), a.crop_size, a.context)
 
     data = {s: crops_of(s) for s in ("train", "val")}
     real = a.family == "lights" and a.real_crops != "none"
@@ -487,18 +502,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         from tls_assist.training.dataset import default_data_root
 
         root = a.data_root or Path(default_data_root())
-        x, y, c = real_light_crops(root, "train", classes, rng, REAL_COPIES, JITTER)
+        x, y, c = real_light_crops(root, "train", classes, rng, REAL_COPIES, JITTER, a.crop_size, a.context)
         data["train"] = (np.concatenate([data["train"][0], x]), np.concatenate([data["train"][1], y]),
                          {**data["train"][2], **c})
-        data["val_real"] = real_light_crops(root, "test", classes, rng, 1, 0.0)
+        data["val_real"] = real_light_crops(root, "test", classes, rng, 1, 0.0, a.crop_size, a.context)
     # held-out frames with pasted real objects, where the builder wrote them (drawn last: the rest is unchanged)
     data.update({s: crops_of(s) for s in HELD_OUT_VARIANTS.get(a.family, ()) if (a.dataset / "images" / s).is_dir()})
     print("crops: " + ", ".join(f"{s} {len(d[1])} {d[2]}" for s, d in data.items())
           + f" ({time.time() - t0:.0f} s)", flush=True)
     net = train(data["train"][0], data["train"][1], len(classes), a.seed, a.epochs, a.threads,
                 COLOUR_AUGMENT[a.family], log=lambda m: print(m, flush=True), background_hue=background_hue)
-    report = {"recipe": {**RECIPE, "family": a.family, "epochs": a.epochs, "colour_spots_per_image": spots,
-                         "windows_per_image": windows, "random_backgrounds_per_image": a.random_backgrounds,
+    report = {"recipe": {**RECIPE, "crop_size": a.crop_size, "context": a.context, "family": a.family,
+                         "epochs": a.epochs, "colour_spots_per_image": spots, "windows_per_image": windows,
+                         "random_backgrounds_per_image": a.random_backgrounds,
                          "other_family_proposals": a.other_family_proposals,
                          "other_family_parts": a.other_family_parts, "other_family_poles": a.other_family_poles,
                          "background_hue_rotation": background_hue, "seed": a.seed, "classes": list(classes),
@@ -508,7 +524,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               "crops": {s: {"n": int(len(d[1])), **d[2]} for s, d in data.items()},
               **{s: confusion(d[1], predict(net, d[0]), classes) for s, d in data.items() if s != "train"},
               "train_seconds": round(time.time() - t0)}
-    export(net, out, classes, a.family)
+    export(net, out, classes, a.family, a.crop_size, a.context)
     written = report_path(a, out)
     written.write_text(json.dumps(report, indent=2) + "\n")
     print(json.dumps({s: report[s] for s in data if s != "train"}, indent=1))
